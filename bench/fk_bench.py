@@ -11,14 +11,14 @@ import time
 
 import torch
 
+from equigrasp.geometry import random_rotation
 from equigrasp.hands import get_hand
 
 
 def _random_inputs(hand, batch: int, generator: torch.Generator):
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
     joints = lo + (hi - lo) * torch.rand(batch, hand.dof, generator=generator)
-    q, _ = torch.linalg.qr(torch.randn(batch, 3, 3, generator=generator))
-    rotation = q * torch.sign(torch.linalg.det(q))[:, None, None]
+    rotation = random_rotation(batch, generator=generator)
     translation = 0.1 * torch.randn(batch, 3, generator=generator)
     return rotation, translation, joints
 

@@ -1,0 +1,105 @@
+"""The command line: listings, the demo, and one-line errors with exit status 2."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+from equigrasp import _assets
+from equigrasp.cli import main
+from equigrasp.errors import MissingExtraError
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_hands_json_lists_every_registered_hand(capsys):
+    code, out, _ = run(capsys, "hands", "--json")
+    assert code == 0
+    rows = {row["name"]: row for row in json.loads(out)}
+    assert list(rows) == ["shadow", "allegro", "leap", "panda"]
+    shadow = rows["shadow"]
+    assert shadow["dof"] == 24 and shadow["root_body"] == "robot0:hand mount"
+    assert shadow["joint_names"][0] == "robot0:WRJ1" and len(shadow["joint_limits"]) == 24
+    assert all(lo < hi for lo, hi in shadow["joint_limits"])
+    for name, dof in (("allegro", 16), ("leap", 16), ("panda", 2)):
+        if rows[name]["installed"]:
+            assert rows[name]["dof"] == dof
+
+
+def test_objects_lists_ids_with_sizes(capsys):
+    code, out, _ = run(capsys, "objects", "--set", "primitives", "--json")
+    assert code == 0
+    rows = json.loads(out)
+    assert len(rows) >= 20
+    assert all(row["id"].startswith("primitives/") for row in rows)
+    # graspable sizes: longest extent 4-20 cm
+    assert all(0.04 - 1e-9 <= max(row["extents_m"]) <= 0.20 + 1e-9 for row in rows)
+    code, out, _ = run(capsys, "objects")
+    assert code == 0 and out.startswith(f"{len(rows)} objects in set 'primitives'")
+
+
+def test_bad_input_gives_one_line_and_status_2(capsys):
+    code, out, err = run(capsys, "objects", "--set", "kitchen")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "primitives" in err  # names the known sets
+    code, _, err = run(capsys, "demo", "--hand", "robotiq", "--out", "unused")
+    assert code == 2 and "registered hands: shadow" in err
+
+
+def test_missing_extra_is_reported_with_the_install_command(capsys, monkeypatch):
+    real = importlib.metadata.distribution
+
+    def absent(name):  # as on a machine where the extra was never installed
+        if name == "envpool-assets-mujoco-large":
+            raise importlib.metadata.PackageNotFoundError(name)
+        return real(name)
+
+    monkeypatch.setattr(importlib.metadata, "distribution", absent)
+    from equigrasp.hands import get_hand
+
+    get_hand.cache_clear()
+    try:
+        code, out, _ = run(capsys, "hands")
+    finally:
+        get_hand.cache_clear()
+    assert code == 0
+    assert "leap     not installed" in out and "pip install 'equigrasp[leap]'" in out
+    assert "panda    not installed" in out and "pip install 'equigrasp[panda]'" in out
+    assert "shadow   24 joints" in out
+
+
+def test_asset_path_names_the_extra():
+    with pytest.raises(MissingExtraError, match=r"pip install 'equigrasp\[shapes\]'"):
+        _assets.asset_path("no-such-distribution-xyz", "x", extra="shapes")
+    with pytest.raises(MissingExtraError, match="lacks no/such/file"):
+        _assets.asset_path("envpool-assets", "no/such/file", extra=None)
+
+
+def test_demo_writes_a_picture_and_an_honest_summary(tmp_path, capsys):
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path))
+    assert code == 0
+    assert "hand shadow: 24 joints" in out and "primitives/cylinder_r030_h120" in out
+    with Image.open(tmp_path / "scene.png") as image:
+        width, height = image.size
+        pixels = image.convert("RGB").getcolors(maxcolors=1 << 20)
+    assert width > 800 and height > 300
+    assert len(pixels) > 50, "the picture is blank"
+    summary = json.loads((tmp_path / "scene.json").read_text())
+    assert summary["hand"] == "shadow" and "not a grasp" in summary["note"]
+    assert summary["clearance_m"] > 0.0, "the open hand must not touch the object"
+    assert not list(tmp_path.glob(".*")), "temporary files left behind"
+
+
+def test_console_script_runs():
+    result = subprocess.run([sys.executable, "-m", "equigrasp.cli", "--version"],
+                            capture_output=True, text=True, check=False)
+    assert result.returncode == 0 and result.stdout.startswith("equigrasp ")
