@@ -6,10 +6,8 @@ Prints forward-only and forward+backward (of ``points.sum()``) times in millisec
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import torch
+from timing import median_ms
 
 from equigrasp.geometry import random_rotation
 from equigrasp.hands import get_hand
@@ -21,16 +19,6 @@ def _random_inputs(hand, batch: int, generator: torch.Generator):
     rotation = random_rotation(batch, generator=generator)
     translation = 0.1 * torch.randn(batch, 3, generator=generator)
     return rotation, translation, joints
-
-
-def _median_ms(fn, runs: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
 
 
 def main(batch: int = 1024, runs: int = 15, threads: int = 2) -> None:
@@ -48,8 +36,8 @@ def main(batch: int = 1024, runs: int = 15, threads: int = 2) -> None:
 
     points = hand.surface.points.shape[0] * hand.surface.points.shape[1]
     print(f"shadow, B={batch}, {points} surface points, {hand.dof} joints, {threads} threads, float32")
-    print(f"FK + surface points, forward:          {_median_ms(forward, runs):6.1f} ms (median of {runs})")
-    print(f"FK + surface points, forward+backward: {_median_ms(forward_backward, runs):6.1f} ms (median of {runs})")
+    print(f"FK + surface points, forward:          {median_ms(forward, runs):6.1f} ms (median of {runs})")
+    print(f"FK + surface points, forward+backward: {median_ms(forward_backward, runs):6.1f} ms (median of {runs})")
 
 
 if __name__ == "__main__":

@@ -7,24 +7,12 @@ Run: ``python bench/sdf_bench.py`` (2 torch threads, float32, median of several 
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import torch
+from timing import median_ms
 
 from equigrasp.geometry import random_rotation
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object
-
-
-def median_ms(fn, runs: int = 7) -> float:
-    fn()  # warm-up (builds the SDF accelerator on first use)
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
 
 
 def object_sdf(object_id: str = "primitives/torus_r040_t010") -> None:

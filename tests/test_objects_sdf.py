@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import time
 
 import igl
@@ -13,20 +12,7 @@ import trimesh
 
 from equigrasp.errors import InvalidInputError
 from equigrasp.objects import ObjectModel, load_object
-
-
-def _installed(distribution: str) -> bool:
-    try:
-        importlib.metadata.distribution(distribution)
-        return True
-    except importlib.metadata.PackageNotFoundError:
-        return False
-
-
-needs_household = pytest.mark.skipif(
-    not _installed("envpool-assets-mujoco-large"),
-    reason="household set needs envpool-assets-mujoco-large (pip install 'equigrasp[household]')",
-)
+from extras import needs_household
 
 
 def _queries(obj: ObjectModel, n: int, seed: int) -> torch.Tensor:

@@ -13,24 +13,8 @@ from equigrasp.errors import MissingExtraError, UnknownNameError
 from equigrasp.objects import load_object, object_set, object_set_names, object_sizes
 from equigrasp.objects import shapes as shapes_module
 from equigrasp.objects.primitives import primitive_dimensions, primitive_extents
+from extras import needs_household, needs_shapes
 
-
-def _installed(distribution: str) -> bool:
-    try:
-        importlib.metadata.distribution(distribution)
-        return True
-    except importlib.metadata.PackageNotFoundError:
-        return False
-
-
-needs_household = pytest.mark.skipif(
-    not _installed("envpool-assets-mujoco-large"),
-    reason="household set needs envpool-assets-mujoco-large (pip install 'equigrasp[household]')",
-)
-needs_shapes = pytest.mark.skipif(
-    not (_installed("pybullet") and _installed("manifold3d")),
-    reason="shapes set needs pybullet and manifold3d (pip install 'equigrasp[shapes]')",
-)
 
 PRIMITIVE_IDS = [
     "primitives/box_x040_y040_z040", "primitives/box_x060_y060_z060", "primitives/box_x080_y080_z080",
