@@ -94,6 +94,10 @@ def test_sim3_scale_moves_translation_not_joints_or_rotation():
     torch.testing.assert_close(scaled.forces, grasps.forces)
     with pytest.raises(InvalidInputError, match="scale must be positive"):
         grasps.transform(torch.eye(3), torch.zeros(3), scale=0.0)
+    with pytest.raises(InvalidInputError, match="proper rotation"):
+        grasps.transform(torch.diag(torch.tensor([1.0, 1.0, -1.0])), torch.zeros(3))
+    with pytest.raises(InvalidInputError, match="proper rotation"):
+        grasps.transform(2 * torch.eye(3), torch.zeros(3))
 
 
 def test_vector_round_trip():
@@ -153,6 +157,9 @@ def _write(path, **overrides):
 @pytest.mark.parametrize("overrides, message", [
     ({"units": "mm,deg"}, "units are 'mm,deg'"),
     ({"format_version": 99}, "newer than this equigrasp reads"),
+    ({"format_version": 0}, "format_version must be a positive integer"),
+    ({"format_version": np.array([1, 2])}, "format_version must be a positive integer"),
+    ({"format_version": "1"}, "format_version must be a positive integer"),
     ({"joints": None}, "missing dataset 'joints'"),
     ({"hand": None}, "missing attribute 'hand'"),
     ({"joints": np.full((2, 24), np.nan, np.float32)}, "joints of grasp 0 is not finite"),

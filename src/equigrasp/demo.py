@@ -16,6 +16,7 @@ import numpy as np
 import torch
 import trimesh
 
+from equigrasp._io import atomic_write
 from equigrasp.hands import HandModel, get_hand
 from equigrasp.objects import ObjectModel, load_object, object_set
 
@@ -113,5 +114,6 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None,
         "rotation": R[0].tolist(), "translation": t[0].tolist(), "joints": q[0].tolist(),
         "clearance_m": clearance, "note": "open hand beside the object; not a grasp",
     }
-    (out / "scene.json").write_text(json.dumps(summary, indent=2))
+    with atomic_write(out / "scene.json", "w") as f:
+        json.dump(summary, f, indent=2)
     yield f"wrote {picture} and {out / 'scene.json'} in {time.perf_counter() - start:.1f} s"

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from equigrasp._io import atomic_path
 from equigrasp.errors import InvalidInputError, require
 from equigrasp.geometry.so3 import matrix_to_rot6d, rot6d_to_matrix
 
@@ -134,6 +134,10 @@ class Grasp:
         scale = torch.as_tensor(scale, dtype=self.rotation.dtype)
         require(rotation.shape == (3, 3) and translation.shape == (3,),
                 "transform takes rotation (3, 3) and translation (3,)")
+        r = rotation.double()
+        require(bool((r.T @ r - torch.eye(3, dtype=r.dtype)).abs().max() < 1e-4)
+                and float(torch.linalg.det(r)) > 0,
+                "transform needs a proper rotation (orthonormal, det +1); got a matrix that is not")
         require(bool(scale > 0), f"scale must be positive, got {float(scale)}")
         moved = {
             "rotation": rotation @ self.rotation,
@@ -201,23 +205,15 @@ class Grasp:
         import h5py
 
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            with h5py.File(tmp, "w") as f:
-                f.attrs["format_version"] = FORMAT_VERSION
-                f.attrs["hand"] = self.hand
-                f.attrs["joint_names"] = np.array(self.joint_names, dtype=h5py.string_dtype())
-                f.attrs["units"] = UNITS
-                if self.object_id is not None:
-                    f.attrs["object_id"] = self.object_id
-                for name, value in self._tensors().items():
-                    f.create_dataset(name, data=value.detach().cpu().numpy().astype(np.float32))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["hand"] = self.hand
+            f.attrs["joint_names"] = np.array(self.joint_names, dtype=h5py.string_dtype())
+            f.attrs["units"] = UNITS
+            if self.object_id is not None:
+                f.attrs["object_id"] = self.object_id
+            for name, value in self._tensors().items():
+                f.create_dataset(name, data=value.detach().cpu().numpy().astype(np.float32))
         return path
 
     @staticmethod
@@ -242,7 +238,11 @@ def _load(path: Path, validate: bool) -> Grasp:
         attrs = dict(f.attrs)
         for key in ("format_version", "hand", "joint_names", "units"):
             require(key in attrs, f"{path}: missing attribute {key!r}; see docs/grasp-format.md")
-        version = int(attrs["format_version"])
+        version = attrs["format_version"]
+        require(np.ndim(version) == 0 and np.issubdtype(np.asarray(version).dtype, np.integer)
+                and int(version) >= 1,
+                f"{path}: format_version must be a positive integer, got {version!r}")
+        version = int(version)
         require(version <= FORMAT_VERSION,
                 f"{path}: format_version {version} is newer than this equigrasp reads "
                 f"({FORMAT_VERSION}); upgrade equigrasp")

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from equigrasp._io import atomic_path
 
 # one colour per drawn mesh group
 OBJECT_COLOUR = (0.85, 0.55, 0.25)
@@ -29,10 +30,8 @@ def draw_scene(path: str | os.PathLike, object_mesh: trimesh.Trimesh,
                views: Sequence[tuple[float, float]] = ((20, -60), (20, 30), (80, -90))) -> Path:
     """Write a PNG with the object and the hand meshes (all in one frame, metres) from ``views``
     ((elevation, azimuth) in degrees). Written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     groups = [(object_mesh, OBJECT_COLOUR)] + [(m, HAND_COLOUR) for m in hand_meshes]
@@ -40,7 +39,8 @@ def draw_scene(path: str | os.PathLike, object_mesh: trimesh.Trimesh,
     centre = (everything.max(0) + everything.min(0)) / 2
     half = (everything.max(0) - everything.min(0)).max() / 2 * 1.05
 
-    fig = plt.figure(figsize=(4.2 * len(views), 4.6), dpi=110)
+    fig = Figure(figsize=(4.2 * len(views), 4.6), dpi=110)  # no pyplot: no global backend state
+    FigureCanvasAgg(fig)
     for i, (elev, azim) in enumerate(views):
         ax = fig.add_subplot(1, len(views), i + 1, projection="3d")
         for mesh, colour in groups:
@@ -57,14 +57,6 @@ def draw_scene(path: str | os.PathLike, object_mesh: trimesh.Trimesh,
         ax.tick_params(labelsize=6)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
-    return path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return Path(path)
