@@ -53,7 +53,7 @@ def _nearest(R, grid):
 
 @pytest.mark.parametrize("level", [1, 2, 3])
 def test_every_rotation_lies_within_covering_radius(level):
-    R = random_rotation(2000, torch.Generator().manual_seed(level), F64)
+    R = random_rotation(2000, generator=torch.Generator().manual_seed(level), dtype=F64)
     dist, _ = _nearest(R, so3_grid(level, F64))
     assert dist.max() <= covering_radius(level)
     assert dist.max() > 0.4 * covering_radius(level)  # the bound is not vacuous (measured ~0.56)
@@ -61,7 +61,7 @@ def test_every_rotation_lies_within_covering_radius(level):
 
 @pytest.mark.parametrize("level", [1, 2])
 def test_nearest_cell_counts_are_poisson_like(level):
-    R = random_rotation(50000, torch.Generator().manual_seed(10 + level))
+    R = random_rotation(50000, generator=torch.Generator().manual_seed(10 + level))
     _, idx = _nearest(R, so3_grid(level))  # float32: ties at cell borders do not matter here
     counts = torch.bincount(idx, minlength=grid_size(level)).double()
     poisson_cv = 1 / math.sqrt(counts.mean())

@@ -75,7 +75,7 @@ def _analytic_cdf(eps):
 
 @pytest.mark.parametrize("eps", [0.01, 0.05, 0.3, 1.0, 2.0, 4.0])
 def test_sampled_angles_match_marginal(eps):
-    angles = igso3.sample_igso3_angle(eps, (20000,), _gen(1))
+    angles = igso3.sample_igso3_angle(eps, (20000,), generator=_gen(1))
     assert stats.kstest(angles.numpy(), _analytic_cdf(eps)).pvalue > 1e-3
     hist, edges = np.histogram(angles.numpy(), bins=20, range=(0, min(math.pi, 6 * eps)))
     expected = 20000 * np.diff(_analytic_cdf(eps)(edges))
@@ -85,23 +85,23 @@ def test_sampled_angles_match_marginal(eps):
 
 
 def test_small_eps_rotvec_std_and_axis_uniformity():
-    rv = igso3.sample_igso3_rotvec(0.02, (40000,), _gen(2), dtype=F64)
+    rv = igso3.sample_igso3_rotvec(0.02, (40000,), generator=_gen(2), dtype=F64)
     assert (rv.std(0) / 0.02 - 1).abs().max() < 0.02
     axis = rv / rv.norm(dim=-1, keepdim=True)
     assert axis.mean(0).abs().max() < 0.02
 
 
 def test_sample_with_mean_and_table_indices():
-    mean = so3.random_rotation(1, _gen(3), F64)
-    R = igso3.sample_igso3(0.4, (20000,), _gen(4), mean=mean, dtype=F64)
+    mean = so3.random_rotation(1, generator=_gen(3), dtype=F64)
+    R = igso3.sample_igso3(0.4, (20000,), generator=_gen(4), mean=mean, dtype=F64)
     angles = so3.geodesic_distance(mean, R)
     assert stats.kstest(angles.numpy(), _analytic_cdf(0.4)).pvalue > 1e-3
     table = igso3.IGSO3AngleTable.build(torch.tensor([0.05, 0.5, 2.0]))
     index = torch.tensor([0, 1, 2]).repeat(10000)
-    w = table.sample_angle(index, _gen(5))
+    w = table.sample_angle(index, generator=_gen(5))
     for i, eps in enumerate([0.05, 0.5, 2.0]):
         assert stats.kstest(w[index == i].numpy(), _analytic_cdf(eps)).pvalue > 1e-3
-    assert igso3.sample_igso3(torch.tensor([[0.1], [1.0]]), (2, 5), _gen(6)).shape == (2, 5, 3, 3)
+    assert igso3.sample_igso3(torch.tensor([[0.1], [1.0]]), (2, 5), generator=_gen(6)).shape == (2, 5, 3, 3)
 
 
 @pytest.mark.parametrize("eps", [0.05, 0.5, 0.999, 1.0, 2.0])
@@ -133,4 +133,54 @@ def test_invalid_eps_raises():
     with pytest.raises(InvalidInputError, match="eps"):
         igso3.igso3_density(torch.tensor([0.1]), 0.0)
     with pytest.raises(InvalidInputError, match="eps"):
-        igso3.sample_igso3(float("nan"), (3,))
+        igso3.sample_igso3(float("nan"), (3,), generator=_gen())
+
+
+@pytest.mark.parametrize("draw", [
+    lambda g: igso3.sample_igso3(0.3, (4,), generator=g),
+    lambda g: igso3.sample_igso3_rotvec(0.3, (4,), generator=g),
+    lambda g: igso3.sample_igso3_angle(0.3, (4,), generator=g),
+    lambda g: igso3.IGSO3AngleTable.build(0.3).sample_angle(torch.zeros(4, dtype=torch.long), generator=g),
+    lambda g: igso3.IGSO3AngleTable.build(0.3).sample_rotvec(torch.zeros(4, dtype=torch.long), generator=g),
+])
+def test_samplers_require_an_explicit_generator(draw):
+    torch.manual_seed(0)
+    with pytest.raises(InvalidInputError, match="generator"):
+        draw(None)
+    assert torch.equal(draw(_gen(9)), draw(_gen(9)))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_samplers_follow_the_input_dtype_and_device(dtype):
+    """Output dtype/device follow ``mean`` / ``eps``; nothing is made on torch's default device.
+
+    Under ``torch.device("meta")`` every factory call that omits ``device=`` makes a meta tensor,
+    which then fails to mix with the CPU inputs or comes out on meta: so passing this on the CPU
+    shows that every tensor is placed from the inputs (what a CUDA eps or mean needs).
+    """
+    eps = torch.tensor([0.05, 0.5, 2.0], dtype=dtype)
+    mean = so3.random_rotation(3, generator=_gen(1), dtype=dtype)
+    reference = igso3.sample_igso3(eps, (3,), generator=_gen(2), mean=mean)
+    with torch.device("meta"):
+        R = igso3.sample_igso3(eps, (3,), generator=_gen(2), mean=mean)
+        rv = igso3.sample_igso3_rotvec(eps, (2, 3), generator=_gen(3))
+        w = igso3.sample_igso3_angle(eps, (3,), generator=_gen(4))
+        R_float_eps = igso3.sample_igso3(0.2, (3,), generator=_gen(5), mean=mean)
+        table = igso3.IGSO3AngleTable.build(eps)
+        density = igso3.igso3_log_density(torch.tensor([0.1, 1.0], dtype=dtype, device="cpu"), 0.3)
+        score = igso3.igso3_score(rv, 0.3)
+    assert torch.equal(R, reference)
+    for x in (R, rv, w, R_float_eps, density, score):
+        assert x.device.type == "cpu" and x.dtype == dtype
+    assert R.shape == (3, 3, 3) and rv.shape == (2, 3, 3) and w.shape == (3,)
+    assert table.cdf.device.type == "cpu" and table.to("cpu").omega.dtype == F64
+    assert igso3.sample_igso3(eps, (3,), generator=_gen(2), mean=mean, dtype=F64).dtype == F64
+    # a Python float eps without mean: the generator's device and torch's default dtype
+    assert igso3.sample_igso3(0.2, (3,), generator=_gen(6)).dtype == torch.get_default_dtype()
+
+
+def test_small_eps_is_the_per_axis_std_so_gdn_variance_maps_through_sqrt():
+    """GDN's IG(I, 1 - abar_t) has variance 1 - abar_t per axis: eps = sqrt(1 - abar_t)."""
+    variance = 0.01
+    rv = igso3.sample_igso3_rotvec(math.sqrt(variance), (40000,), generator=_gen(8), dtype=F64)
+    assert abs(rv.var(0).mean().item() / variance - 1) < 0.02

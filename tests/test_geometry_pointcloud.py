@@ -49,6 +49,9 @@ def test_fps_distinct_deterministic_and_covers_better_than_random():
     seeded = farthest_point_sampling(P, 16, generator=_gen(3))
     assert torch.equal(seeded, farthest_point_sampling(P, 16, generator=_gen(3)))
     assert farthest_point_sampling(P[0], 5).shape == (5,)
+    with torch.device("meta"):  # the random start follows the generator / points, not the default device
+        on_cpu = farthest_point_sampling(P, 16, generator=_gen(3))
+    assert torch.equal(on_cpu, seeded)
 
 
 def test_fps_matches_fpsample_reference():
@@ -118,7 +121,7 @@ def test_viewpoint_orientation_and_batching():
 
 
 def test_invalid_arguments_raise():
-    x = torch.rand(50, 3)
+    x = torch.rand(50, 3, generator=_gen(20))
     with pytest.raises(InvalidInputError, match="orient"):
         estimate_normals(x, orient="inward")
     with pytest.raises(InvalidInputError, match="viewpoint"):
@@ -126,4 +129,4 @@ def test_invalid_arguments_raise():
     with pytest.raises(InvalidInputError, match="k must be"):
         farthest_point_sampling(x, 51)
     with pytest.raises(InvalidInputError, match=r"\(N, 3\)"):
-        knn(torch.rand(2, 2, 2, 3), x, 2)
+        knn(torch.rand(2, 2, 2, 3, generator=_gen(21)), x, 2)

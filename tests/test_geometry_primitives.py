@@ -144,7 +144,7 @@ def test_gradients_match_finite_differences_and_are_unit(kind):
 
 def test_batched_parameters_frames_and_float32():
     g = torch.Generator().manual_seed(4)
-    R = random_rotation(5, g, F64)
+    R = random_rotation(5, generator=g, dtype=F64)
     t = torch.randn(5, 3, generator=g, dtype=F64) * 0.1
     half = torch.rand(5, 3, generator=g, dtype=F64) * 0.03 + 0.01
     p_local = torch.randn(5, 50, 3, generator=g, dtype=F64) * 0.03

@@ -33,7 +33,7 @@ def test_hat_vee_and_cross_product():
 
 @pytest.mark.parametrize("dtype,tol", DTYPES)
 def test_exp_log_match_scipy_and_round_trip(dtype, tol):
-    R = so3.random_rotation(2000, _gen(1), dtype)
+    R = so3.random_rotation(2000, generator=_gen(1), dtype=dtype)
     w = so3.log(R)
     ref = Rotation.from_matrix(R.double().numpy()).as_rotvec()
     assert np.abs(w.double().numpy() - ref).max() < 20 * tol
@@ -85,7 +85,8 @@ def test_rotation_coefficients_continuous_at_series_threshold():
 
 
 def test_geodesic_distance_vs_scipy_and_tiny_angles():
-    R1, R2 = so3.random_rotation(1000, _gen(5), torch.float64), so3.random_rotation(1000, _gen(6), torch.float64)
+    R1 = so3.random_rotation(1000, generator=_gen(5), dtype=torch.float64)
+    R2 = so3.random_rotation(1000, generator=_gen(6), dtype=torch.float64)
     ref = (Rotation.from_matrix(R1.numpy()).inv() * Rotation.from_matrix(R2.numpy())).magnitude()
     assert np.abs(so3.geodesic_distance(R1, R2).numpy() - ref).max() < 1e-12
     for angle in [1e-9, 1e-7, 1e-4, math.pi - 1e-7]:
@@ -95,7 +96,8 @@ def test_geodesic_distance_vs_scipy_and_tiny_angles():
 
 
 def test_slerp_matches_scipy():
-    R1, R2 = so3.random_rotation(50, _gen(8), torch.float64), so3.random_rotation(50, _gen(9), torch.float64)
+    R1 = so3.random_rotation(50, generator=_gen(8), dtype=torch.float64)
+    R2 = so3.random_rotation(50, generator=_gen(9), dtype=torch.float64)
     ts = torch.tensor([0.0, 0.25, 0.5, 1.0], dtype=torch.float64)
     out = so3.slerp(R1[:, None], R2[:, None], ts[None, :])
     for i in range(50):
@@ -106,7 +108,7 @@ def test_slerp_matches_scipy():
 
 
 def test_rot6d_round_trip_and_gram_schmidt():
-    R = so3.random_rotation(100, _gen(10), torch.float64)
+    R = so3.random_rotation(100, generator=_gen(10), dtype=torch.float64)
     d6 = so3.matrix_to_rot6d(R)
     torch.testing.assert_close(d6[:, :3], R[:, :, 0])
     torch.testing.assert_close(so3.rot6d_to_matrix(d6), R)
@@ -117,7 +119,7 @@ def test_rot6d_round_trip_and_gram_schmidt():
 
 @pytest.mark.parametrize("dtype,tol", DTYPES)
 def test_quaternion_scalar_first_matches_scipy(dtype, tol):
-    R = so3.random_rotation(1000, _gen(12), dtype)
+    R = so3.random_rotation(1000, generator=_gen(12), dtype=dtype)
     near_pi = so3.exp(_axes(200, torch.float64, seed=13) * (math.pi - 1e-7)).to(dtype)
     R = torch.cat([R, near_pi])
     q = so3.matrix_to_quaternion(R)
@@ -131,16 +133,26 @@ def test_quaternion_scalar_first_matches_scipy(dtype, tol):
 
 
 def test_random_rotation_is_haar_and_seeded():
-    R = so3.random_rotation(20000, _gen(14), torch.float64)
-    assert torch.equal(R, so3.random_rotation(20000, _gen(14), torch.float64))
+    R = so3.random_rotation(20000, generator=_gen(14), dtype=torch.float64)
+    assert torch.equal(R, so3.random_rotation(20000, generator=_gen(14), dtype=torch.float64))
     angle = so3.log(R).norm(dim=-1).numpy()
     assert stats.kstest(angle, lambda w: (w - np.sin(w)) / np.pi).pvalue > 1e-3  # CDF of (1 - cos)/pi
     assert R.mean(0).abs().max() < 0.02
-    assert so3.random_rotation((2, 3), _gen(0)).shape == (2, 3, 3, 3)
+    assert so3.random_rotation((2, 3), generator=_gen(0)).shape == (2, 3, 3, 3)
+
+
+def test_random_rotation_needs_a_generator_and_draws_on_its_device():
+    with pytest.raises(TypeError):
+        so3.random_rotation(3)  # generator is a required keyword
+    with pytest.raises(InvalidInputError, match="generator"):
+        so3.random_rotation(3, generator=None)
+    with torch.device("meta"):  # nothing is made on torch's default device
+        R = so3.random_rotation(3, generator=_gen(1))
+    assert R.device.type == "cpu" and torch.equal(R, so3.random_rotation(3, generator=_gen(1)))
 
 
 def test_project_to_so3():
-    R = so3.random_rotation(100, _gen(15), torch.float64)
+    R = so3.random_rotation(100, generator=_gen(15), dtype=torch.float64)
     noisy = R + 1e-3 * torch.randn(100, 3, 3, generator=_gen(16), dtype=torch.float64)
     P = so3.project_to_so3(noisy)
     assert so3.geodesic_distance(P, R).max() < 5e-3
@@ -162,8 +174,8 @@ def test_gradcheck_exp_log_rot6d_distance():
     assert torch.autograd.gradcheck(so3.log, (R,))
     d6 = torch.randn(5, 6, generator=g, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(so3.rot6d_to_matrix, (d6,))
-    R2 = so3.random_rotation(5, g, torch.float64)
-    R1 = so3.random_rotation(5, g, torch.float64).requires_grad_()
+    R2 = so3.random_rotation(5, generator=g, dtype=torch.float64)
+    R1 = so3.random_rotation(5, generator=g, dtype=torch.float64).requires_grad_()
     assert torch.autograd.gradcheck(lambda a: so3.geodesic_distance(a, R2), (R1,))
     q = torch.randn(5, 4, generator=g, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(so3.quaternion_to_matrix, (q,))

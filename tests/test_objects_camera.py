@@ -99,6 +99,14 @@ def test_noise_is_reproducible_and_has_the_requested_spread():
     assert (a - clean)[hit].std().item() == pytest.approx(0.002, rel=0.1)
 
 
+def test_noise_needs_a_generator():
+    obj = load_object("primitives/box_x150_y040_z040")
+    camera = DepthCamera.look_at((0.0, -0.3, 0.0), up=(0.0, 0.0, 1.0))
+    with pytest.raises(InvalidInputError, match="generator"):
+        render_depth(obj, camera, noise_std=0.002)
+    assert render_depth(obj, camera, noise_std=0.0).count_nonzero() > 0  # noise-free: nothing drawn
+
+
 def test_render_is_fast_enough():
     obj = load_object("primitives/torus_r040_t010")  # 9,216 faces
     obj.sdf

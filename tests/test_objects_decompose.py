@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import trimesh
@@ -64,6 +66,31 @@ def test_cache_key_depends_on_mesh_and_parameters(torus):
     assert decompose.decomposition_key(torus.mesh, FAST) != decompose.decomposition_key(torus.mesh, other)
     moved = torus.mesh.copy().apply_translation([0.001, 0.0, 0.0])
     assert decompose.decomposition_key(torus.mesh, FAST) != decompose.decomposition_key(moved, FAST)
+
+
+def test_cache_key_hashes_array_shapes_not_only_the_bytes(torus):
+    """Moving the first face row's 24 bytes into a 'vertex' keeps the byte stream but not the mesh."""
+    vertices, faces = np.asarray(torus.mesh.vertices, dtype=np.float64), np.asarray(torus.mesh.faces, dtype=np.int64)
+    shifted = trimesh.Trimesh(vertices=np.vstack([vertices, faces[:1].view(np.float64)]), faces=faces[1:], process=False)
+    assert vertices.tobytes() + faces.tobytes() == np.asarray(shifted.vertices).tobytes() + shifted.faces.tobytes()
+    assert decompose.decomposition_key(torus.mesh, FAST) != decompose.decomposition_key(shifted, FAST)
+
+
+def test_cache_file_is_written_atomically_with_normal_permissions(cache, torus, monkeypatch):
+    torus.convex_parts(FAST)
+    (entry,) = (cache / "convex").iterdir()
+    umask = os.umask(0)
+    os.umask(umask)
+    assert entry.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0o600
+    entry.unlink()
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(decompose.np, "savez", broken)
+    with pytest.raises(OSError, match="disk full"):
+        torus.convex_parts(FAST)
+    assert list((cache / "convex").iterdir()) == []  # no entry and no temporary file
 
 
 def test_corrupt_cache_entry_is_recomputed(cache, torus, count_coacd):

@@ -195,18 +195,22 @@ def test_pickle_round_trip_keeps_queries():
 
 def test_sampling_is_deterministic_under_a_generator():
     obj = ObjectModel.from_trimesh(trimesh.creation.icosphere(3, 0.04), "ball")
-    a = obj.sample_surface(500, torch.Generator().manual_seed(7))
-    b = obj.sample_surface(500, torch.Generator().manual_seed(7))
-    c = obj.sample_surface(500, torch.Generator().manual_seed(8))
+    a = obj.sample_surface(500, generator=torch.Generator().manual_seed(7))
+    b = obj.sample_surface(500, generator=torch.Generator().manual_seed(7))
+    c = obj.sample_surface(500, generator=torch.Generator().manual_seed(8))
     torch.testing.assert_close(a[0], b[0], rtol=0, atol=0)
     torch.testing.assert_close(a[1], b[1], rtol=0, atol=0)
     assert not torch.equal(a[0], c[0])
     assert a[0].shape == (500, 3) and a[0].dtype == torch.float32
+    with pytest.raises(TypeError):
+        obj.sample_surface(10)  # generator is a required keyword
+    with pytest.raises(InvalidInputError, match="generator"):
+        obj.sample_surface(10, generator=None)
 
 
 def test_samples_lie_on_surface_with_outward_unit_normals():
     obj = ObjectModel.from_trimesh(_box((0.1, 0.06, 0.04)), "box")
-    points, normals = obj.sample_surface(2000, torch.Generator().manual_seed(0), dtype=torch.float64)
+    points, normals = obj.sample_surface(2000, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     assert obj.signed_distance(points).abs().max() < 1e-12
     torch.testing.assert_close(normals.norm(dim=1), torch.ones(2000, dtype=torch.float64))
     # on a box the outward normal is the axis of the coordinate at its bound
@@ -220,7 +224,7 @@ def test_sampling_is_area_weighted():
     extents = np.array([0.1, 0.06, 0.04])
     obj = ObjectModel.from_trimesh(_box(tuple(extents)), "box")
     n = 20000
-    _, normals = obj.sample_surface(n, torch.Generator().manual_seed(1))
+    _, normals = obj.sample_surface(n, generator=torch.Generator().manual_seed(1))
     counts = np.bincount(normals.abs().argmax(dim=1).numpy(), minlength=3)
     areas = np.array([extents[1] * extents[2], extents[0] * extents[2], extents[0] * extents[1]])
     expected = n * areas / areas.sum()
@@ -231,4 +235,4 @@ def test_sampling_is_area_weighted():
 def test_sampling_rejects_bad_n():
     obj = ObjectModel.from_trimesh(_box(), "box")
     with pytest.raises(InvalidInputError, match="positive integer"):
-        obj.sample_surface(0)
+        obj.sample_surface(0, generator=torch.Generator())

@@ -18,7 +18,7 @@ from extras import needs_household
 def _queries(obj: ObjectModel, n: int, seed: int) -> torch.Tensor:
     """(3n, 3) float64 points: along normals within +-1 cm, isotropic 2 cm blur, within 10 um."""
     g = torch.Generator().manual_seed(seed)
-    p, normal = obj.sample_surface(n, g, dtype=torch.float64)
+    p, normal = obj.sample_surface(n, generator=g, dtype=torch.float64)
     along = p + (torch.rand(n, 1, generator=g, dtype=torch.float64) * 0.02 - 0.01) * normal
     blur = p + 0.02 * torch.randn(n, 3, generator=g, dtype=torch.float64)
     close = p + 1e-5 * torch.randn(n, 3, generator=g, dtype=torch.float64)
@@ -58,22 +58,45 @@ def test_distance_equals_brute_force_exactly():
     np.testing.assert_allclose(ours, _brute_force_distance(obj.mesh, q), atol=1e-12, rtol=1e-9)
 
 
+def _overlapping_boxes_mesh() -> trimesh.Trimesh:
+    """Two closed boxes concatenated without a boolean union: a 24 x 105 x 80 mm slab pokes 5 mm
+    into the middle of the +y face of a 10 cm cube. The cube's +y triangles are partly buried in
+    the slab, but their probe spots (centre, near the corners) all lie outside it."""
+    cube = trimesh.creation.box((0.1, 0.1, 0.1))
+    slab = trimesh.creation.box((0.024, 0.105, 0.08))
+    slab.apply_translation((0.0, 0.0975, 0.0))
+    return trimesh.util.concatenate([cube, slab])
+
+
+def _exact_sign_mismatches(obj: ObjectModel, q: torch.Tensor) -> tuple[int, int]:
+    """(signs differing from the exact winding number, points decided) for ``q`` (N, 3)."""
+    distance = obj.signed_distance(q).numpy()
+    winding = igl.winding_number(np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces, dtype=np.int64), q.numpy())
+    decided = np.abs(distance) > 1e-7
+    return int(((distance < 0)[decided] != (winding > 0.5)[decided]).sum()), int(decided.sum())
+
+
 @pytest.mark.parametrize(
     "object_id",
     ["primitives/torus_r030_t012", pytest.param("household/teapot", marks=needs_household),
      pytest.param("household/lightbulb", marks=needs_household)],
 )  # fmt: skip
 def test_sign_agrees_with_exact_winding_number(object_id):
-    """The teapot self-intersects and the lightbulb's two parts overlap: the hybrid sign is
-    exact except, rarely, right next to a face that straddles an intersection curve."""
+    """The teapot self-intersects and the lightbulb's two parts overlap at a shallow angle (with
+    only the face probe, 2 of these 3000 lightbulb points came out outside, +0.5 and +0.8 mm)."""
     obj = load_object(object_id)
-    q = _queries(obj, 500, seed=2)
-    distance = obj.signed_distance(q).numpy()
-    winding = igl.winding_number(np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces, dtype=np.int64), q.numpy())
-    decided = np.abs(distance) > 1e-7
-    wrong = (distance < 0)[decided] != (winding > 0.5)[decided]
-    allowed = 0 if obj.sdf.sign_method == "pseudonormal" else 0.002 * decided.sum()
-    assert wrong.sum() <= allowed, f"{wrong.sum()} of {decided.sum()} signs differ ({obj.sdf.sign_method})"
+    wrong, decided = _exact_sign_mismatches(obj, _queries(obj, 1000, seed=1))
+    assert decided > 2900 and wrong == 0, f"{wrong} of {decided} signs differ ({obj.sdf.sign_method})"
+
+
+def test_sign_is_exact_where_closed_bodies_overlap_without_a_union():
+    obj = ObjectModel.from_trimesh(_overlapping_boxes_mesh(), "overlapping_boxes", repair=False)
+    assert obj.sdf.sign_method == "hybrid"
+    wrong, decided = _exact_sign_mismatches(obj, _queries(obj, 1000, seed=0))
+    assert decided > 2900 and wrong == 0, f"{wrong} of {decided} signs differ"  # probe alone: 33 wrong
+    # in front of the buried strip of the cube's +y face, 1..9 mm deep inside the slab
+    q = torch.tensor([[0.0, 0.05 + h, 0.01] for h in (1e-6, 1e-3, 4e-3, 9e-3)], dtype=torch.float64)
+    assert (obj.signed_distance(q) < 0).all()
 
 
 def test_known_values_on_a_box():
@@ -89,7 +112,7 @@ def test_known_values_on_a_box():
 def test_gradient_matches_finite_differences():
     obj = load_object("primitives/torus_r040_t010")
     g = torch.Generator().manual_seed(3)
-    p, normal = obj.sample_surface(40, g, dtype=torch.float64)
+    p, normal = obj.sample_surface(40, generator=g, dtype=torch.float64)
     q = (p + (torch.rand(40, 1, generator=g, dtype=torch.float64) * 0.01 - 0.005) * normal).requires_grad_(True)
     obj.signed_distance(q).sum().backward()
     h = 1e-6
@@ -121,7 +144,7 @@ def test_gradient_on_the_surface_is_the_outward_normal():
 
 def test_batched_shapes_dtype_and_normals():
     obj = load_object("primitives/sphere_r030")
-    q = torch.randn(4, 5, 3) * 0.05
+    q = torch.randn(4, 5, 3, generator=torch.Generator().manual_seed(3)) * 0.05
     d = obj.signed_distance(q)
     assert d.shape == (4, 5) and d.dtype == torch.float32
     closest, normal = obj.closest_points(q)

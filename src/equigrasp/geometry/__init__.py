@@ -50,6 +50,7 @@ from equigrasp.geometry.so3 import (
     project_to_so3,
     quaternion_to_matrix,
     random_rotation,
+    require_generator,
     rot6d_to_matrix,
     slerp,
     vee,
@@ -74,6 +75,7 @@ __all__ = [
     "so3_right_jacobian_inverse",
     "Sim3",
     "so3_exp", "geodesic_distance", "hat", "so3_log", "matrix_to_quaternion", "matrix_to_rot6d",
-    "project_to_so3", "quaternion_to_matrix", "random_rotation", "rot6d_to_matrix", "slerp", "vee",
+    "project_to_so3", "quaternion_to_matrix", "random_rotation", "require_generator", "rot6d_to_matrix",
+    "slerp", "vee",
     "SO3_VOLUME", "cell_volume", "covering_radius", "grid_size", "healpix_pix2ang_nested", "so3_grid",
 ]

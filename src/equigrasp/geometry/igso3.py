@@ -1,14 +1,21 @@
 """Isotropic Gaussian on SO(3), IG_SO(3)(mean, eps): density, angle marginal, sampling, score.
 
-Convention (the heat kernel, as in Leach et al. 2022 and the SO(3) DDPM of GDN): the density with
-respect to the normalised Haar measure (uniform = 1) of a rotation at angle ``omega`` from the mean is
+Convention (the heat kernel): the density with respect to the normalised Haar measure
+(uniform = 1) of a rotation at angle ``omega`` from the mean is
 
     f(omega; eps) = sum_l (2l + 1) exp(-l (l + 1) eps^2 / 2) sin((l + 1/2) omega) / sin(omega / 2).
 
-This is Brownian motion on SO(3) run for time ``t = eps^2 / 2``, so for small ``eps`` the rotation
-vector is close to ``N(0, eps^2 I_3)``: ``eps`` is the per-axis standard deviation in radians and
-scales compose as ``eps^2 = eps_1^2 + eps_2^2`` (GDN's Eq. for IG_1 * IG_2 in terms of variances).
+This is the heat kernel ``exp(t Laplacian)`` of SO(3) (Laplacian eigenvalues ``-l (l + 1)``) at
+``t = eps^2 / 2``, i.e. Brownian motion with generator ``Laplacian / 2`` run for time ``eps^2``.
+For small ``eps`` the rotation vector is close to ``N(0, eps^2 I_3)``: ``eps`` is the per-axis
+standard deviation in radians, and scales compose as ``eps^2 = eps_1^2 + eps_2^2``.
 The angle marginal is ``p(omega) = (1 - cos omega) / pi * f(omega)`` on ``[0, pi]``.
+
+Relation to the papers: Leach et al. 2022 (Eq. 5) write ``exp(-l (l + 1) epsilon^2)``, so this
+module's ``eps = sqrt(2) * epsilon_Leach`` (FrameDiff's ``so3_utils`` uses the same
+reparameterisation and notes it). GDN writes the second argument as a variance (its
+``IG(eps_1) * IG(eps_2) = IG(eps_1 + eps_2)``, ``1 - abar_t``, ``beta_tilde_t``): pass
+``eps = sqrt(that variance)``; see :func:`sample_igso3`.
 
 Two exact forms are used, switched at ``eps = 1``:
 
@@ -31,7 +38,13 @@ from dataclasses import dataclass
 import torch
 
 from equigrasp.errors import InvalidInputError
-from equigrasp.geometry.so3 import check_last_dims, exp, rotation_coefficients, safe_norm
+from equigrasp.geometry.so3 import (
+    check_last_dims,
+    exp,
+    require_generator,
+    rotation_coefficients,
+    safe_norm,
+)
 
 EPS_SWITCH = 1.0
 _N_SERIES = 16
@@ -40,11 +53,19 @@ _TABLE_CHUNK = 64
 _OMEGA_FLOOR = 1e-3  # below it the |k| >= 1 corrections (even in omega, < 1e-6 of f) are frozen: error < 1e-11
 
 
-def _as_eps(eps: torch.Tensor | float, like: torch.Tensor | None = None) -> torch.Tensor:
-    e = torch.as_tensor(eps, dtype=torch.float64, device=None if like is None else like.device)
+def _as_eps(eps: torch.Tensor | float, device: torch.device | str | None = None) -> torch.Tensor:
+    """float64 tensor of ``eps`` on ``device`` (default: ``eps``'s own device, CPU for a number), checked."""
+    if device is None:
+        device = eps.device if isinstance(eps, torch.Tensor) else "cpu"
+    e = torch.as_tensor(eps, dtype=torch.float64, device=device)
     if not bool(torch.all(torch.isfinite(e) & (e > 0))):
         raise InvalidInputError(f"eps must be finite and > 0 (radians), got {eps}; use e.g. eps=0.1")
     return e
+
+
+def _as_tensor(x) -> torch.Tensor:
+    """``x`` itself if a tensor (keeping its device), else a new CPU tensor."""
+    return x if isinstance(x, torch.Tensor) else torch.as_tensor(x, device="cpu")
 
 
 def _small_parts(omega: torch.Tensor, t: torch.Tensor, with_score: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -83,7 +104,7 @@ def _series_parts(omega: torch.Tensor, t: torch.Tensor, with_score: bool) -> tup
 
 def _parts(omega: torch.Tensor, eps: torch.Tensor | float, with_score: bool) -> tuple[torch.Tensor, torch.Tensor]:
     """Broadcast, dispatch per element on eps; float64 ``(log f, score / omega or zeros)``."""
-    e = _as_eps(eps, omega)
+    e = _as_eps(eps, omega.device)
     w64, e64 = torch.broadcast_tensors(omega.to(torch.float64), e)
     flat_w, flat_t = w64.reshape(-1), (0.5 * e64 * e64).reshape(-1)
     small = flat_t < 0.5 * EPS_SWITCH**2
@@ -100,7 +121,7 @@ def _parts(omega: torch.Tensor, eps: torch.Tensor | float, with_score: bool) -> 
 
 def igso3_log_density(omega: torch.Tensor, eps: torch.Tensor | float) -> torch.Tensor:
     """``log f(omega; eps)``: log density w.r.t. normalised Haar measure; omega ``(...)`` in [0, pi]."""
-    omega = torch.as_tensor(omega)
+    omega = _as_tensor(omega)
     return _parts(omega, eps, with_score=False)[0].to(omega.dtype if omega.is_floating_point() else torch.float32)
 
 
@@ -111,7 +132,7 @@ def igso3_density(omega: torch.Tensor, eps: torch.Tensor | float) -> torch.Tenso
 
 def igso3_angle_pdf(omega: torch.Tensor, eps: torch.Tensor | float) -> torch.Tensor:
     """Angle marginal ``p(omega) = (1 - cos omega) / pi * f(omega; eps)``; integrates to 1 on [0, pi]."""
-    omega = torch.as_tensor(omega)
+    omega = _as_tensor(omega)
     return (1.0 - torch.cos(omega)) / math.pi * igso3_density(omega, eps)
 
 
@@ -134,8 +155,9 @@ class IGSO3AngleTable:
 
     ``eps (E,)``; ``omega (E, G)`` grids on ``[0, min(pi, 12 eps)]`` (beyond ``12 eps`` the mass is
     below 1e-30); ``cdf (E, G)`` the cumulative trapezoid of :func:`igso3_angle_pdf`, normalised to
-    end at 1. All float64. Build once with :meth:`build` (about 0.5 ms per scale at G = 1024) and
-    draw with :meth:`sample_angle` / :meth:`sample_rotvec` by scale index.
+    end at 1. All float64, on one device (that of ``eps``; see :meth:`to`). Build once with
+    :meth:`build` (about 0.5 ms per scale at G = 1024) and draw with :meth:`sample_angle` /
+    :meth:`sample_rotvec` by scale index.
     """
 
     eps: torch.Tensor
@@ -143,11 +165,15 @@ class IGSO3AngleTable:
     cdf: torch.Tensor
 
     @classmethod
-    def build(cls, eps: torch.Tensor | float, num_grid: int = 1024) -> IGSO3AngleTable:
-        e = _as_eps(eps).reshape(-1)
+    def build(
+        cls, eps: torch.Tensor | float, num_grid: int = 1024, device: torch.device | str | None = None
+    ) -> IGSO3AngleTable:
+        """Tables for the scales ``eps`` (any shape, flattened to ``(E,)``), on ``device``
+        (default: ``eps``'s device, CPU for a Python float)."""
+        e = _as_eps(eps, device).reshape(-1)
         if num_grid < 16:
             raise InvalidInputError(f"num_grid must be >= 16, got {num_grid}; the default 1024 is accurate")
-        grid = torch.linspace(0.0, 1.0, num_grid, dtype=torch.float64)
+        grid = torch.linspace(0.0, 1.0, num_grid, dtype=torch.float64, device=e.device)
         omegas, cdfs = [], []
         for chunk in e.split(_TABLE_CHUNK):  # keeps the (chunk, G) temporaries in cache
             omega = torch.clamp(12.0 * chunk, max=math.pi)[:, None] * grid
@@ -158,65 +184,126 @@ class IGSO3AngleTable:
             cdfs.append(cdf / cdf[:, -1:])
         return cls(e, torch.cat(omegas), torch.cat(cdfs))
 
-    def sample_angle(self, index: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Angles (float64, shape of ``index``) for the scales ``eps[index]``, linear inverse CDF."""
+    @property
+    def device(self) -> torch.device:
+        return self.cdf.device
+
+    def to(self, device: torch.device | str) -> IGSO3AngleTable:
+        """The same tables on ``device``."""
+        return IGSO3AngleTable(self.eps.to(device), self.omega.to(device), self.cdf.to(device))
+
+    def sample_angle(self, index: torch.Tensor, *, generator: torch.Generator) -> torch.Tensor:
+        """Angles (float64, shape of ``index``, on the table's device) for the scales ``eps[index]``.
+
+        Linear inverse CDF. The uniforms are drawn on ``generator``'s device and moved to the
+        table's, so a CPU generator serves a CUDA table (and vice versa).
+        """
+        require_generator(generator, "IGSO3AngleTable.sample_angle")
         E, G = self.cdf.shape
-        idx = torch.as_tensor(index, dtype=torch.long).reshape(-1)
+        index = _as_tensor(index)
+        shape = index.shape
+        idx = index.to(device=self.device, dtype=torch.long).reshape(-1)
         # all tables in one sorted array: row r occupies [2r, 2r + 1], so one searchsorted serves all
-        offset = 2.0 * torch.arange(E, dtype=torch.float64)
+        offset = 2.0 * torch.arange(E, dtype=torch.float64, device=self.device)
         flat_cdf, flat_w = (self.cdf + offset[:, None]).reshape(-1), self.omega.reshape(-1)
-        u = torch.rand(idx.shape, generator=generator, dtype=torch.float64) + offset[idx]
+        u = _uniform(idx.shape, generator, self.device) + offset[idx]
         start = idx * G
         j = (torch.searchsorted(flat_cdf, u) - start).clamp(1, G - 1) + start
         c0, c1 = flat_cdf[j - 1], flat_cdf[j]
         frac = ((u - c0) / (c1 - c0).clamp_min(1e-300)).clamp(0.0, 1.0)
-        return (flat_w[j - 1] + frac * (flat_w[j] - flat_w[j - 1])).reshape(torch.as_tensor(index).shape)
+        return (flat_w[j - 1] + frac * (flat_w[j] - flat_w[j - 1])).reshape(shape)
 
     def sample_rotvec(
-        self, index: torch.Tensor, generator: torch.Generator | None = None, dtype: torch.dtype = torch.float32
+        self, index: torch.Tensor, *, generator: torch.Generator, dtype: torch.dtype = torch.float32
     ) -> torch.Tensor:
-        """Rotation vectors ``(*index.shape, 3)`` of IG_SO(3)(I, eps[index]): angle times uniform axis."""
-        omega = self.sample_angle(index, generator)
-        axis = torch.randn(*omega.shape, 3, generator=generator, dtype=torch.float64)
+        """Rotation vectors ``(*index.shape, 3)`` of IG_SO(3)(I, eps[index]) on the table's device:
+        angle times a uniform axis."""
+        omega = self.sample_angle(index, generator=generator)
+        axis = torch.randn(*omega.shape, 3, generator=generator, dtype=torch.float64, device=generator.device)
+        axis = axis.to(self.device)
         axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-300)
         return (omega[..., None] * axis).to(dtype)
 
 
-def _table_and_index(eps: torch.Tensor | float, shape: tuple[int, ...], num_grid: int):
-    e = torch.broadcast_to(_as_eps(eps), tuple(shape))
+def _uniform(shape: torch.Size, generator: torch.Generator, device: torch.device) -> torch.Tensor:
+    """float64 U[0, 1) of ``shape`` drawn on the generator's device, returned on ``device``."""
+    return torch.rand(shape, generator=generator, dtype=torch.float64, device=generator.device).to(device)
+
+
+def _placement(
+    eps: torch.Tensor | float, generator: torch.Generator, dtype: torch.dtype | None,
+    mean: torch.Tensor | None = None,
+) -> tuple[torch.device, torch.dtype]:
+    """Output device and dtype: those of ``mean``, else of a tensor ``eps``, else the generator's
+    device and torch's default dtype; an explicit ``dtype`` wins."""
+    if mean is not None:
+        device, like = mean.device, mean.dtype
+    elif isinstance(eps, torch.Tensor):
+        device, like = eps.device, eps.dtype if eps.is_floating_point() else torch.get_default_dtype()
+    else:
+        device, like = generator.device, torch.get_default_dtype()
+    return device, like if dtype is None else dtype
+
+
+def _table_and_index(eps: torch.Tensor | float, shape: tuple[int, ...], num_grid: int, device: torch.device):
+    e = torch.broadcast_to(_as_eps(eps, device), tuple(shape))
     uniq, inverse = torch.unique(e.reshape(-1), return_inverse=True)
     return IGSO3AngleTable.build(uniq, num_grid), inverse.reshape(e.shape)
 
 
 def sample_igso3_angle(
-    eps: torch.Tensor | float, shape: tuple[int, ...], generator: torch.Generator | None = None,
-    num_grid: int = 1024,
+    eps: torch.Tensor | float, shape: tuple[int, ...], *, generator: torch.Generator,
+    dtype: torch.dtype | None = None, num_grid: int = 1024,
 ) -> torch.Tensor:
-    """Angles ``(*shape)`` float64 by inverse CDF; one table per distinct eps (``eps`` broadcasts)."""
-    table, index = _table_and_index(eps, shape, num_grid)
-    return table.sample_angle(index, generator)
+    """Angles ``(*shape)`` by inverse CDF; one table per distinct eps (``eps`` broadcasts to ``shape``).
+
+    Device and dtype follow ``eps`` when it is a tensor (else the generator's device and torch's
+    default dtype); ``dtype`` overrides. ``eps`` is the per-axis standard deviation (module docstring).
+    """
+    require_generator(generator, "sample_igso3_angle")
+    device, dtype = _placement(eps, generator, dtype)
+    table, index = _table_and_index(eps, shape, num_grid, device)
+    return table.sample_angle(index, generator=generator).to(dtype)
 
 
 def sample_igso3_rotvec(
-    eps: torch.Tensor | float, shape: tuple[int, ...], generator: torch.Generator | None = None,
-    dtype: torch.dtype = torch.float32, num_grid: int = 1024,
+    eps: torch.Tensor | float, shape: tuple[int, ...], *, generator: torch.Generator,
+    dtype: torch.dtype | None = None, num_grid: int = 1024,
 ) -> torch.Tensor:
-    """Rotation vectors ``(*shape, 3)`` of IG_SO(3)(I, eps); ``eps`` broadcasts to ``shape``."""
-    table, index = _table_and_index(eps, shape, num_grid)
-    return table.sample_rotvec(index, generator, dtype)
+    """Rotation vectors ``(*shape, 3)`` of IG_SO(3)(I, eps); ``eps`` broadcasts to ``shape``.
+
+    Device and dtype as in :func:`sample_igso3_angle`.
+    """
+    require_generator(generator, "sample_igso3_rotvec")
+    device, dtype = _placement(eps, generator, dtype)
+    table, index = _table_and_index(eps, shape, num_grid, device)
+    return table.sample_rotvec(index, generator=generator, dtype=dtype)
 
 
 def sample_igso3(
-    eps: torch.Tensor | float, shape: tuple[int, ...], generator: torch.Generator | None = None,
-    mean: torch.Tensor | None = None, dtype: torch.dtype = torch.float32,
+    eps: torch.Tensor | float, shape: tuple[int, ...], *, generator: torch.Generator,
+    mean: torch.Tensor | None = None, dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
     """Rotations ``(*shape, 3, 3)`` from IG_SO(3)(mean, eps), ``R = mean @ exp(rotvec)``.
 
+    ``eps`` is the per-axis standard deviation of the rotation vector for small scales (module
+    docstring), **not** a variance. GDN (``shared/papers/gdn.md``) writes the second argument of
+    IG_SO(3) as a variance: the forward marginal ``q(x_t | x_0) = IG(lambda(sqrt(abar_t), x_0),
+    1 - abar_t)`` (its Sec. 2.2.2), the reverse step ``IG(mu_tilde, beta_tilde_t)`` (its Algorithm 4)
+    and the additive composition ``IG(eps_1) * IG(eps_2) = IG(eps_1 + eps_2)``; only its Algorithm 3
+    writes the square root, ``IG(I, sqrt(1 - abar_t))``, and then divides ``log R`` by
+    ``sqrt(1 - abar_t)`` to get unit noise. So a GDN sampler passes ``eps = sqrt(1 - abar_t)`` for
+    the forward marginal and ``eps = sqrt(beta_tilde_t)`` for a reverse step: ``eps = sqrt(variance)``.
+
     ``mean (..., 3, 3)`` broadcasts with ``shape`` (default identity); ``eps`` broadcasts to ``shape``.
-    Isotropy makes ``mean @ noise`` and ``noise @ mean`` the same distribution.
+    Isotropy makes ``mean @ noise`` and ``noise @ mean`` the same distribution. The result lies on
+    ``mean``'s device with its dtype (else as in :func:`sample_igso3_angle`); ``dtype`` overrides.
+    The draws are made on ``generator``'s device and moved.
     """
-    noise = exp(sample_igso3_rotvec(eps, shape, generator, dtype=torch.float64)).to(dtype)
-    if mean is None:
-        return noise
-    check_last_dims(mean, (3, 3), "mean")
-    return mean.to(dtype) @ noise
+    require_generator(generator, "sample_igso3")
+    if mean is not None:
+        check_last_dims(mean, (3, 3), "mean")
+    device, dtype = _placement(eps, generator, dtype, mean)
+    table, index = _table_and_index(eps, shape, 1024, device)
+    noise = exp(table.sample_rotvec(index, generator=generator, dtype=torch.float64)).to(dtype)
+    return noise if mean is None else mean.to(dtype) @ noise

@@ -24,12 +24,15 @@ def _batched(points: torch.Tensor, name: str) -> tuple[torch.Tensor, bool]:
     return (points[None], True) if points.dim() == 2 else (points, False)
 
 
-def farthest_point_sampling(points: torch.Tensor, k: int, generator: torch.Generator | None = None) -> torch.Tensor:
+def farthest_point_sampling(
+    points: torch.Tensor, k: int, *, generator: torch.Generator | None = None
+) -> torch.Tensor:
     """Indices ``(B, k)`` (or ``(k,)``) of ``k`` farthest-point samples of ``points (B, N, 3)``.
 
-    Greedy: start at index 0, or at a random index per cloud when ``generator`` is given; each
-    next point maximises the distance to those already chosen. ``O(k N)``, no gradient.
-    Indices repeat only when a cloud has fewer than ``k`` distinct points.
+    Greedy: each next point maximises the distance to those already chosen. ``O(k N)``, no
+    gradient. Indices repeat only when a cloud has fewer than ``k`` distinct points.
+    ``generator=None`` means no randomness at all: every cloud starts at index 0 (deterministic);
+    with a generator each cloud starts at a random index drawn from it (on the generator's device).
     """
     pts, unbatched = _batched(points, "points")
     B, N, _ = pts.shape
@@ -41,7 +44,7 @@ def farthest_point_sampling(points: torch.Tensor, k: int, generator: torch.Gener
         if generator is None:
             current = torch.zeros(B, dtype=torch.long, device=pts.device)
         else:
-            current = torch.randint(N, (B,), generator=generator, device=pts.device)
+            current = torch.randint(N, (B,), generator=generator, device=generator.device).to(pts.device)
         chosen = torch.empty(B, k, dtype=torch.long, device=pts.device)
         min_d2 = torch.full((B, N), float("inf"), dtype=pts.dtype, device=pts.device)
         for i in range(k):

@@ -38,6 +38,19 @@ def check_last_dims(x: torch.Tensor, dims: tuple[int, ...], name: str) -> None:
         raise InvalidInputError(f"{name} must be float32 or float64, got {x.dtype}; call .float() or .double()")
 
 
+def require_generator(generator: object, where: str) -> torch.Generator:
+    """Return ``generator`` if it is a :class:`torch.Generator`, else raise :class:`InvalidInputError`.
+
+    Every random draw in equigrasp takes an explicit generator (no global RNG).
+    """
+    if not isinstance(generator, torch.Generator):
+        raise InvalidInputError(
+            f"{where} needs generator=torch.Generator (no global RNG), got {type(generator).__name__}; "
+            "pass e.g. generator=torch.Generator().manual_seed(0)"
+        )
+    return generator
+
+
 def _bernoulli_coeffs() -> list[float]:
     # D(theta) = (1 - (theta/2) cot(theta/2)) / theta^2 = sum_n -(-1)^n B_2n theta^(2n-2) / (2n)!
     b2n = [Fraction(1, 6), Fraction(-1, 30), Fraction(1, 42), Fraction(-1, 30), Fraction(5, 66),
@@ -236,15 +249,19 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
 
 def random_rotation(
     n: int | tuple[int, ...],
-    generator: torch.Generator | None = None,
+    *,
+    generator: torch.Generator,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str | None = None,
 ) -> torch.Tensor:
     """Haar-uniform rotations, shape ``(n, 3, 3)`` (or ``(*n, 3, 3)`` for a tuple).
 
     A normalised 4D standard normal is a uniform unit quaternion, hence a uniform rotation.
+    ``generator`` is required (no global RNG); ``device`` defaults to the generator's device.
     """
+    require_generator(generator, "random_rotation")
     shape = (n,) if isinstance(n, int) else tuple(n)
+    device = generator.device if device is None else device
     q = torch.randn(*shape, 4, generator=generator, dtype=dtype, device=device)
     return quaternion_to_matrix(q)
 

@@ -1,8 +1,9 @@
 """Objects: closed meshes in metres, built-in sets, surface samples, SDF queries, depth camera.
 
+>>> import torch
 >>> from equigrasp.objects import load_object, object_set
 >>> obj = load_object(object_set("primitives")[0])
->>> points, normals = obj.sample_surface(1024)
+>>> points, normals = obj.sample_surface(1024, generator=torch.Generator().manual_seed(0))
 """
 
 from equigrasp.objects.camera import DepthCamera, backproject, render_depth

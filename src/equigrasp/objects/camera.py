@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.geometry.so3 import require_generator
 from equigrasp.objects.model import ObjectModel
 
 NEAR_M = 1e-3
@@ -110,10 +111,13 @@ def render_depth(
         obj: the object, placed in the world at ``T_world_object`` (4, 4; identity if None).
         camera: intrinsics and ``T_world_camera``.
         noise_std: standard deviation (m) of Gaussian noise added to hit pixels.
-        generator: torch generator for the noise.
+        generator: torch generator for the noise; required when ``noise_std > 0`` (no global
+            RNG). ``None`` is allowed only for a noise-free render, which draws nothing.
     """
     if noise_std < 0:
         raise InvalidInputError(f"noise_std must be >= 0, got {noise_std}")
+    if noise_std > 0:
+        require_generator(generator, f"render_depth with noise_std={noise_std}")
     T_world_object = np.eye(4) if T_world_object is None else np.asarray(T_world_object, dtype=np.float64)
     if T_world_object.shape != (4, 4):
         raise InvalidInputError(f"T_world_object must be a (4, 4) transform, got shape {T_world_object.shape}")
@@ -123,7 +127,7 @@ def render_depth(
     depth = torch.from_numpy(depth).to(torch.float32)
     if noise_std > 0:
         hit = depth > 0
-        noise = torch.randn(depth.shape, generator=generator) * noise_std
+        noise = torch.randn(depth.shape, generator=generator, device=generator.device).cpu() * noise_std
         depth = torch.where(hit, torch.clamp(depth + noise, min=1e-6), depth)
     return depth
 

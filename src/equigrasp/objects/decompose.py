@@ -1,9 +1,11 @@
 """Convex decomposition (CoACD) for simulation, cached on disk.
 
 The cache lives in ``$EQUIGRASP_CACHE/convex`` (default ``~/.cache/equigrasp/convex``), one
-``.npz`` per (mesh, parameters, coacd version), keyed by a SHA-256 of the float64 vertex bytes,
-the int64 face bytes and the parameters. Files are written to a temporary name in the same
-folder and moved into place with ``os.replace``, so concurrent workers never read half a file.
+``.npz`` per (mesh, parameters, coacd version), keyed by a SHA-256 over the float64 vertex array
+and the int64 face array (each as name, dtype, shape, then bytes, so no two meshes share the
+hashed stream) and the parameters. Files are written with :func:`equigrasp._io.atomic_write`
+(a temporary file in the same folder, renamed into place), so concurrent workers never read
+half a file.
 """
 
 from __future__ import annotations
@@ -13,13 +15,13 @@ import hashlib
 import importlib.metadata
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from equigrasp._io import atomic_write
 from equigrasp.errors import InvalidInputError
 
 CACHE_ENV = "EQUIGRASP_CACHE"
@@ -57,13 +59,20 @@ def cache_dir() -> Path:
 
 
 def decomposition_key(mesh: trimesh.Trimesh, params: DecompositionParams) -> str:
-    """Hex SHA-256 of the mesh bytes, the parameters and the coacd version."""
+    """Hex SHA-256 of the mesh arrays (dtype, shape and bytes), the parameters and the coacd version."""
     digest = hashlib.sha256()
-    digest.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
-    digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    _hash_array(digest, "vertices", np.ascontiguousarray(mesh.vertices, dtype=np.float64))
+    _hash_array(digest, "faces", np.ascontiguousarray(mesh.faces, dtype=np.int64))
     settings = dict(dataclasses.asdict(params), coacd=_coacd_version())
     digest.update(json.dumps(settings, sort_keys=True).encode())
     return digest.hexdigest()
+
+
+def _hash_array(digest, name: str, array: np.ndarray) -> None:
+    """Feed ``name``, dtype and shape, then the bytes: arrays that differ in any of them differ in
+    the hashed stream (bytes alone could be split between two arrays in more than one way)."""
+    digest.update(f"{name}:{array.dtype.str}:{array.shape};".encode())
+    digest.update(array.tobytes())
 
 
 def coacd_parts(mesh: trimesh.Trimesh, params: DecompositionParams | None = None) -> list[trimesh.Trimesh]:
@@ -82,7 +91,7 @@ def coacd_parts(mesh: trimesh.Trimesh, params: DecompositionParams | None = None
     if cached is not None:
         return cached
     parts = _run_coacd(mesh, params)
-    _write_atomic(path, parts)
+    _write(path, parts)
     return parts
 
 
@@ -110,20 +119,13 @@ def _read(path: Path) -> list[trimesh.Trimesh] | None:
         return None  # unreadable entry: recompute and overwrite
 
 
-def _write_atomic(path: Path, parts: list[trimesh.Trimesh]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _write(path: Path, parts: list[trimesh.Trimesh]) -> None:
     arrays = {"count": np.array(len(parts))}
     for i, part in enumerate(parts):
         arrays[f"v{i}"] = np.asarray(part.vertices, dtype=np.float64)
         arrays[f"f{i}"] = np.asarray(part.faces, dtype=np.int64)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            np.savez(stream, **arrays)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_write(path, "wb") as stream:
+        np.savez(stream, **arrays)
 
 
 def _coacd_version() -> str:

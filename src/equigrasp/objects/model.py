@@ -6,14 +6,15 @@ nothing is recentred unless :meth:`ObjectModel.centred` is called, which returns
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
 import trimesh
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.geometry.so3 import require_generator
 from equigrasp.objects.decompose import DecompositionParams, coacd_parts
 from equigrasp.objects.sdf import ClosestPointFn, MeshSDF, SignedDistanceFn
 from equigrasp.objects.validate import check_mesh, read_mesh_file, repair_mesh
@@ -149,7 +150,7 @@ class ObjectModel:
     # ---------------------------------------------------------------- sampling
 
     def sample_surface(
-        self, n: int, generator: torch.Generator | None = None, *, dtype: torch.dtype = torch.float32
+        self, n: int, *, generator: torch.Generator, dtype: torch.dtype = torch.float32
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Area-uniform surface samples with outward unit normals.
 
@@ -158,19 +159,22 @@ class ObjectModel:
 
         Args:
             n: number of points (>= 1).
-            generator: torch generator; the same generator state gives the same points.
+            generator: torch generator (required; no global RNG); the same generator state
+                gives the same points. The draws are made on its device; the result is on the CPU.
 
         Returns:
             points: (n, 3) in the object frame (m); normals: (n, 3) unit, outward.
         """
         if not isinstance(n, int) or n < 1:
             raise InvalidInputError(f"n must be a positive integer, got {n!r}")
+        require_generator(generator, "ObjectModel.sample_surface")
         vertices = torch.from_numpy(np.array(self._mesh.vertices))
         faces = torch.from_numpy(np.array(self._mesh.faces))
         areas = torch.from_numpy(np.array(self._mesh.area_faces))
         normals = torch.from_numpy(np.array(self._mesh.face_normals))
-        chosen = torch.multinomial(areas, n, replacement=True, generator=generator)
-        r = torch.rand(n, 2, generator=generator, dtype=torch.float64)
+        here = generator.device
+        chosen = torch.multinomial(areas.to(here), n, replacement=True, generator=generator).cpu()
+        r = torch.rand(n, 2, generator=generator, dtype=torch.float64, device=here).cpu()
         s = torch.sqrt(r[:, :1])
         weights = torch.cat([1.0 - s, s * (1.0 - r[:, 1:]), s * r[:, 1:]], dim=1)  # (n, 3)
         corners = vertices[faces[chosen]]  # (n, 3, 3)

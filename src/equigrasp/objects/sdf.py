@@ -6,11 +6,15 @@ from the angle-weighted pseudonormal of the closest feature -- face, edge or ver
 & Aanaes 2005) -- which is exact where the surface around the closest point is a clean,
 consistently wound sheet with the solid behind it. At build time every face is probed: the
 generalised winding number must be ~1 just behind it and ~0 just in front (at its centre and
-near its three corners). Query points whose
-closest feature is a face failing that probe (internal walls, self-intersections, overlapping
-bodies), or an edge / vertex touching such a face, an edge not shared by exactly two faces
-(non-manifold, or next to a left-out zero-area face), take their sign from libigl's fast
-winding number instead (inside where it exceeds 1/2).
+near its three corners). A face can pass that probe and still be partly buried, where another
+part of the surface cuts through it away from the probe spots (overlapping bodies meeting at a
+shallow angle, self-intersections); so on a mesh with any failed probe, any non-manifold edge or
+more than one body, every face that meets a face it shares no edge with (away from a shared
+vertex) is found exactly (:mod:`equigrasp.objects.intersections`) and marked bad too. A clean single body skips that
+search (its queries and build cost are unchanged). Query points whose closest feature is a bad
+face, an edge / vertex touching one, or an edge not shared by exactly two faces (non-manifold,
+or next to a left-out zero-area face), take their sign from libigl's fast winding number
+instead (inside where it exceeds 1/2).
 
 Gradients are analytic: d sdf / d q = sign * (q - c) / |q - c| (the unit direction from the
 closest point c), falling back to the pseudonormal of the closest feature where |q - c| is
@@ -25,6 +29,7 @@ import numpy as np
 import torch
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.objects.intersections import body_count, crossing_faces
 from equigrasp.objects.validate import DEGENERATE_AREA_FRACTION
 
 ON_SURFACE_M = 1e-9
@@ -42,7 +47,8 @@ class MeshSDF:
 
     Attributes:
         sign_method: ``"pseudonormal"`` (clean surface) or ``"hybrid"`` (winding number for
-            points whose closest feature touches a defect).
+            points whose closest feature touches a defect: a face failing the probe or crossing
+            another part of the surface, a non-manifold edge).
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -61,8 +67,10 @@ class MeshSDF:
         self._vertex_normals = _vertex_normals(self._V, self._F, self._face_normals)
         self._winding: igl.FastWindingNumberBVH | None = None
         self._good_face = self._probe_faces(1e-5 * longest)
-        # suspect: edges not on exactly two faces or on a bad face; vertices of those, and of bad faces
         self._suspect_edge = edge_faces != 2
+        if not self._good_face.all() or self._suspect_edge.any() or body_count(self._F, len(vertices)) > 1:
+            self._good_face &= ~crossing_faces(self._V, self._F)
+        # suspect: edges not on exactly two faces or on a bad face; vertices of those, and of bad faces
         self._suspect_edge[self._edge_of_corner[~self._good_face].reshape(-1)] = True
         self._suspect_vertex = np.zeros(len(vertices), dtype=bool)
         self._suspect_vertex[self._F[~self._good_face].reshape(-1)] = True
