@@ -172,3 +172,21 @@ def test_speed_for_synthesis_batches():
     obj.signed_distance(q).sum().backward()
     elapsed = time.perf_counter() - start
     assert elapsed < 0.25, f"2048 SDF queries + backward took {elapsed * 1e3:.0f} ms (expected ~10 ms)"
+
+
+def test_gradients_keep_the_shape_of_batched_queries():
+    """(B, N, 3) queries: autograd must get (B, N, 3) gradients back (it once got (B*N, 3))."""
+    obj = load_object("primitives/sphere_r030")
+    points = (0.05 * torch.randn(2, 7, 3, generator=torch.Generator().manual_seed(0))).double()
+    points.requires_grad_(True)
+    obj.signed_distance(points).sum().backward()
+    flat = points.detach().reshape(-1, 3).requires_grad_(True)
+    obj.signed_distance(flat).sum().backward()
+    torch.testing.assert_close(points.grad, flat.grad.reshape(2, 7, 3), atol=0, rtol=0)
+    # a tessellated sphere at the origin: the gradient is nearly radial
+    radial = torch.nn.functional.normalize(points.detach(), dim=-1)
+    torch.testing.assert_close(points.grad, radial, atol=0.05, rtol=0)
+    points.grad = None
+    closest, _ = obj.closest_points(points)
+    closest.sum().backward()
+    assert points.grad.shape == (2, 7, 3)

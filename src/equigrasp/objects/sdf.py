@@ -228,14 +228,15 @@ class SignedDistanceFn(torch.autograd.Function):
     @staticmethod
     def forward(ctx, points: torch.Tensor, sdf: MeshSDF) -> torch.Tensor:
         result = sdf.query(_as_query(points))
-        ctx.save_for_backward(torch.from_numpy(result["gradient"]).to(points.device, points.dtype))
+        gradient = torch.from_numpy(result["gradient"]).to(points.device, points.dtype)
+        ctx.save_for_backward(gradient.reshape(points.shape))
         return torch.from_numpy(result["distance"]).to(points.device, points.dtype).reshape(points.shape[:-1])
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_out: torch.Tensor):
-        (gradient,) = ctx.saved_tensors
-        return grad_out.reshape(-1, 1) * gradient, None
+        (gradient,) = ctx.saved_tensors  # (..., 3), the shape of the points
+        return grad_out[..., None] * gradient, None
 
 
 class ClosestPointFn(torch.autograd.Function):
@@ -260,4 +261,4 @@ class ClosestPointFn(torch.autograd.Function):
         g = grad_closest.reshape(-1, 3)
         along = (g * axis).sum(-1, keepdim=True) * axis
         grad = torch.where((feature == FACE)[:, None], g - along, along)  # vertex rows: axis = 0
-        return grad, None
+        return grad.reshape(grad_closest.shape), None
