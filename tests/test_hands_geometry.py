@@ -161,3 +161,121 @@ def test_mesh_collision_geoms_are_replaced_by_enclosing_primitives(name):
         vertices = mesh_of_geom(model, by_name[p.source.removesuffix(" (fitted to mesh)")]).vertices
         local = torch.tensor((vertices - p.T_link_primitive[:3, 3]) @ p.T_link_primitive[:3, :3])
         assert float(primitive_sdf(p.kind, torch.tensor(p.size), local).max()) < 1e-9
+
+
+@pytest.mark.parametrize("kind", ["sphere", "capsule", "box", "cylinder", "ellipsoid"])
+def test_lean_kernels_match_the_reference_primitive_sdf(kind):
+    from equigrasp.hands.pose import lean_sdf
+
+    g = torch.Generator().manual_seed(7)
+    size = 0.005 + 0.03 * torch.rand(6, 3, generator=g, dtype=torch.float64)
+    local = 0.05 * torch.randn(6, 400, 3, generator=g, dtype=torch.float64)
+    reference = primitive_sdf(kind, size, local)  # (6, 400)
+    x, y, z = (local[..., i].clone() for i in range(3))
+    lean = lean_sdf(kind, x, y, z, tuple(size[:, i, None] for i in range(3)))
+    assert bool((reference < 0).any()) and bool((reference > 0).any())
+    assert float((lean - reference).abs().max()) < 1e-12
+
+
+def _query_points(hand, pose, n: int, seed: int) -> torch.Tensor:
+    """(B, n, 3) points within ~2 cm of the posed hand's surface (inside and outside)."""
+    g = torch.Generator().manual_seed(seed)
+    surface = pose.surface_points()
+    pick = torch.randint(0, surface.shape[1], (n,), generator=g)
+    return surface[:, pick] + 0.01 * torch.randn(surface.shape[0], n, 3, generator=g, dtype=surface.dtype)
+
+
+def _reference(hand, pose, points: torch.Tensor) -> torch.Tensor:
+    """(B, G, N) per-primitive SDF straight from geometry.primitives.primitive_sdf."""
+    T = pose.primitive_poses()
+    return torch.stack([primitive_sdf(p.kind, torch.as_tensor(p.size, dtype=points.dtype),
+                                      (points - T[:, k, None, :3, 3]) @ T[:, k, :3, :3])
+                        for k, p in enumerate(hand.primitives)], dim=1)
+
+
+@pytest.mark.parametrize("name", hand_names())
+def test_fast_signed_distance_equals_the_dense_reference(name, monkeypatch):
+    import equigrasp.hands.pose as pose_module
+
+    monkeypatch.setattr(pose_module, "_CHUNK", 5000)  # several blocks per primitive kind
+    hand = get_hand(name)
+    rotation, translation, joints = random_grasps(hand, 3, seed=14)
+    pose = hand.pose(rotation, translation, joints)
+    points = _query_points(hand, pose, 600, seed=2)
+    reference = _reference(hand, pose, points).amin(dim=1)
+    assert float((pose.primitive_signed_distance(points).amin(dim=1) - reference).abs().max()) < 1e-12
+    assert 0.1 < float((reference < 0).double().mean()) < 0.9
+    assert float((pose.signed_distance(points) - reference).abs().max()) < 1e-12
+    for max_distance in (0.0, 0.003, -0.002):
+        culled = pose.signed_distance(points, max_distance=max_distance)
+        assert float((culled - reference.clamp_max(max_distance)).abs().max()) < 1e-12
+    pose32 = hand.pose(rotation.float(), translation.float(), joints.float())
+    for max_distance in (None, 0.0):
+        d32 = pose32.signed_distance(points.float(), max_distance=max_distance).double()
+        expected = reference if max_distance is None else reference.clamp_max(max_distance)
+        assert float((d32 - expected).abs().max()) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["shadow", "leap"])
+@pytest.mark.parametrize("max_distance", [None, 0.0, 0.004])
+def test_signed_distance_gradients_equal_the_dense_reference(name, max_distance):
+    hand = get_hand(name)
+    rotation, translation, joints = random_grasps(hand, 2, seed=15)
+    g = torch.Generator().manual_seed(3)
+    weights = torch.rand(2, 500, generator=g, dtype=torch.float64)
+    # where two primitives tie for nearest (LEAP's boxes share faces), autograd's amin splits
+    # the gradient between them and signed_distance takes one: both are valid; leave ties out
+    pose = hand.pose(rotation, translation, joints)
+    two = _reference(hand, pose, _query_points(hand, pose, 500, seed=4)).topk(2, dim=1, largest=False).values
+    weights = weights * (two[:, 1] - two[:, 0] > 1e-9)
+
+    def gradients(evaluate):
+        inputs = [x.clone().requires_grad_(True) for x in (rotation, translation, joints)]
+        pose = hand.pose(*inputs)
+        points = _query_points(hand, hand.pose(rotation, translation, joints), 500, seed=4).requires_grad_(True)
+        loss = (evaluate(pose, points) * weights).sum()
+        return torch.autograd.grad(loss, [*inputs, points])
+
+    def reference(pose, points):
+        d = _reference(hand, pose, points).amin(dim=1)
+        return d if max_distance is None else d.clamp_max(max_distance)
+
+    fast = gradients(lambda pose, points: pose.signed_distance(points, max_distance=max_distance))
+    for label, a, b in zip(("rotation", "translation", "joints", "points"), fast, gradients(reference)):
+        assert float((a - b).abs().max()) < 1e-9, label
+
+
+def test_signed_distance_stays_differentiable_when_every_point_is_clamped():
+    hand = get_hand("shadow")
+    rotation, translation, joints = random_grasps(hand, 2, seed=16)
+    t = translation.clone().requires_grad_(True)
+    far = torch.full((2, 10, 3), 5.0, dtype=torch.float64)
+    d = hand.signed_distance(far, rotation, t, joints, max_distance=0.0)
+    assert bool((d == 0.0).all())
+    (grad,) = torch.autograd.grad(d.sum(), t)
+    assert bool((grad == 0).all())
+
+
+@pytest.mark.parametrize("name", hand_names())
+def test_contact_candidates_lie_on_the_collision_surface(name):
+    """Candidates sit on the surface the SDF and the simulation see, normals = SDF gradient."""
+    hand = get_hand(name)
+    link = hand.contact_link_index
+    # the open pose, any root pose: the whole hand's SDF
+    rotation, translation, _ = random_grasps(hand, 4, seed=18)
+    joints = hand.canonical_open_pose().double().expand(4, -1)
+    points, normals = hand.contact_candidates(rotation, translation, joints)
+    points = points.requires_grad_(True)
+    d = hand.signed_distance(points, rotation, translation, joints)
+    (grad,) = torch.autograd.grad(d.sum(), points)
+    assert float(d.detach().abs().max()) < 1e-4
+    assert float((grad - normals).abs().max()) < 1e-6
+    # any joints: the SDF of the candidate's own link's primitives (rigid with the candidate)
+    rotation, translation, joints = random_grasps(hand, 4, seed=17)
+    pose = hand.pose(rotation, translation, joints)
+    points, normals = pose.contact_candidates()
+    points = points.requires_grad_(True)
+    own = pose.link_signed_distance(points).gather(1, link.expand(4, 1, -1))[:, 0]
+    (grad,) = torch.autograd.grad(own.sum(), points)
+    assert float(own.detach().abs().max()) < 1e-4
+    assert float((grad - normals).abs().max()) < 1e-6

@@ -65,6 +65,31 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from equigrasp.eval.cli import run_eval_command
+
+    return run_eval_command(args.grasps, args.object, preset=args.preset, json_out=args.json,
+                            out_dir=args.out)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from equigrasp.grasp import Grasp
+    from equigrasp.demo import resolve_object
+    from equigrasp.errors import InvalidInputError
+    from equigrasp.sim.export import export_dexgraspbench
+
+    grasps = Grasp.load(args.grasps)
+    object_ref = args.object if args.object is not None else grasps.object_id
+    if object_ref is None:
+        raise InvalidInputError(f"{args.grasps} names no object (no object_id attribute); "
+                                "pass --object ID|PATH")
+    written = export_dexgraspbench(grasps, resolve_object(object_ref), args.out,
+                                   config=args.preset)
+    print(f"wrote {len(written.grasp_files)} DexGraspBench grasp files under {args.out} "
+          f"(object folder {written.object_dir})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from equigrasp import __version__
 
@@ -82,6 +107,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="object set: primitives (default), household, shapes")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(run=_objects)
+
+    p = sub.add_parser("eval", help="judge a grasp file in the MuJoCo shake test and report metrics")
+    p.add_argument("--grasps", required=True, help="grasp file (HDF5, docs/grasp-format.md)")
+    p.add_argument("--object", default=None,
+                   help="object id or mesh file (default: the file's object_id)")
+    p.add_argument("--preset", default="default", help="shake-test preset: default, dexgraspbench")
+    p.add_argument("--json", action="store_true", help="print the whole report as JSON")
+    p.add_argument("--out", default=None, help="report folder (default: ./eval_<file stem>)")
+    p.set_defaults(run=_eval)
+
+    p = sub.add_parser("export", help="write grasps in another project's format")
+    p.add_argument("--format", required=True, choices=["dexgraspbench"], help="target format")
+    p.add_argument("--grasps", required=True, help="grasp file (HDF5, docs/grasp-format.md)")
+    p.add_argument("--object", default=None,
+                   help="object id or mesh file (default: the file's object_id)")
+    p.add_argument("--preset", default="dexgraspbench",
+                   help="preset whose pregrasp/squeeze rule fills grasps without their own")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(run=_export)
 
     p = sub.add_parser("demo", help="load the default hand and object and draw them")
     p.add_argument("--hand", default="shadow", help="hand name (see `equigrasp hands`)")

@@ -6,7 +6,11 @@ cylinders and ellipsoids are taken as they are (MuJoCo size conventions: capsule
 its convex hull) is replaced by the smaller-volume of two primitives that enclose all its
 vertices: the oriented bounding box, or a capsule along the vertices' principal axis (a
 sphere if that capsule has no length). The
-hand-side signed distance of a point is the minimum over primitives (negative inside).
+hand-side signed distance of a point is the minimum over primitives (negative inside), and the
+simulation model collides with these same primitives (:mod:`equigrasp.hands.sim`).
+
+Also here: :func:`union_distance` and :func:`project_onto_union`, which put contact
+candidates onto the surface of a link's primitives (:mod:`equigrasp.hands.points`).
 """
 
 from __future__ import annotations
@@ -15,9 +19,11 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import torch
 import trimesh
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.geometry.primitives import primitive_sdf
 from equigrasp.hands.meshes import geom_transform, mesh_of_geom
 
 KINDS = ("sphere", "capsule", "box", "cylinder", "ellipsoid")
@@ -26,6 +32,8 @@ _KIND_OF_GEOM = {int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
                  int(mujoco.mjtGeom.mjGEOM_BOX): "box",
                  int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
                  int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid"}
+GEOM_TYPE = {kind: mujoco.mjtGeom(code) for code, kind in _KIND_OF_GEOM.items()}
+"""Primitive kind -> MuJoCo geom type."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +46,7 @@ class Primitive:
         size: (3,) MuJoCo geom size (unused entries 0).
         T_link_primitive: (4, 4) pose of the primitive in its link frame.
         source: the geom's name (or ``"geom <id>"``), with ``" (fitted to mesh)"`` if fitted.
+        geom: id of that geom in the hand's compiled model (:attr:`HandModel.mj_model`).
     """
 
     link: int
@@ -45,6 +54,17 @@ class Primitive:
     size: np.ndarray
     T_link_primitive: np.ndarray
     source: str
+    geom: int
+
+
+def bounding_radius(kind: str, size: np.ndarray) -> float:
+    """Radius of the smallest ball about the primitive's origin that holds it (MuJoCo sizes)."""
+    r, h = float(size[0]), float(size[1])
+    radius = {"sphere": r, "capsule": r + h, "cylinder": float(np.hypot(r, h)),
+              "box": float(np.linalg.norm(size[:3])), "ellipsoid": float(np.max(size[:3]))}
+    if kind not in radius:
+        raise InvalidInputError(f"unknown primitive kind {kind!r}; known: {', '.join(KINDS)}")
+    return radius[kind]
 
 
 def collision_primitives(model: mujoco.MjModel, link_of_body: dict[int, int]) -> list[Primitive]:
@@ -58,10 +78,10 @@ def collision_primitives(model: mujoco.MjModel, link_of_body: dict[int, int]) ->
         kind = _KIND_OF_GEOM.get(int(model.geom_type[g]))
         if kind is not None:
             size = np.array(model.geom_size[g], dtype=np.float64)
-            found.append(Primitive(link_of_body[body], kind, size, geom_transform(model, g), name))
+            found.append(Primitive(link_of_body[body], kind, size, geom_transform(model, g), name, g))
         elif model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
             kind, size, T = fit_primitive(mesh_of_geom(model, g).vertices)
-            found.append(Primitive(link_of_body[body], kind, size, T, f"{name} (fitted to mesh)"))
+            found.append(Primitive(link_of_body[body], kind, size, T, f"{name} (fitted to mesh)", g))
         else:
             raise InvalidInputError(f"collision geom {name!r}: type {model.geom_type[g]} is not supported")
     return found
@@ -148,8 +168,6 @@ def primitive_surface_samples(primitives: tuple[Primitive, ...], T_frame_primiti
     Returns:
         points (N, 3) as a tensor like ``T_frame_primitive``, and the link (N,) of each point.
     """
-    import torch
-
     pts, links = [], []
     for k, p in enumerate(primitives):
         local, _ = trimesh.sample.sample_surface(primitive_mesh(p.kind, p.size), per_primitive, seed=seed + k)
@@ -158,3 +176,47 @@ def primitive_surface_samples(primitives: tuple[Primitive, ...], T_frame_primiti
         pts.append(local @ T[:3, :3].T + T[:3, 3])
         links += [p.link] * per_primitive
     return torch.cat(pts), torch.tensor(links)
+
+
+def union_distance(primitives, T_frame_primitive, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (N,) to the union of ``primitives`` and its gradient (N, 3), float64.
+
+    Args:
+        primitives: the primitives (kind and size are used).
+        T_frame_primitive: (4, 4) pose of each primitive in the frame of ``points``.
+        points: (N, 3).
+    """
+    x = torch.tensor(np.asarray(points, dtype=np.float64)).requires_grad_(True)
+    T = torch.as_tensor(np.asarray(T_frame_primitive, dtype=np.float64)).reshape(-1, 4, 4)
+    d = torch.full((len(x),), float("inf"), dtype=torch.float64)
+    for kind in KINDS:  # one batched evaluation per kind
+        idx = [k for k, p in enumerate(primitives) if p.kind == kind]
+        if idx:
+            size = torch.tensor(np.stack([primitives[k].size for k in idx]))
+            local = (x - T[idx, None, :3, 3]) @ T[idx, :3, :3]  # (G, N, 3)
+            d = torch.minimum(d, primitive_sdf(kind, size, local).min(dim=0).values)
+    (grad,) = torch.autograd.grad(d.sum(), x)
+    return d.detach().numpy(), grad.numpy()
+
+
+def project_onto_union(primitives, T_frame_primitive, points: np.ndarray,
+                       steps: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Move ``points`` (N, 3) onto the surface of the union of ``primitives`` by Newton steps
+    ``p <- p - d(p) grad d(p)`` (exact in one step for a point outside one primitive; points
+    inside overlapping primitives step out of each in turn).
+
+    Returns:
+        points (N, 3), outward unit normals = grad d there (N, 3), and the remaining signed
+        distance (N,) (about 0 where converged).
+    """
+    points = np.array(points, dtype=np.float64)
+    active = np.arange(len(points))
+    for _ in range(steps):
+        d, grad = union_distance(primitives, T_frame_primitive, points[active])
+        moving = np.abs(d) > 1e-12
+        active = active[moving]
+        if active.size == 0:
+            break
+        points[active] -= d[moving, None] * grad[moving]
+    d, grad = union_distance(primitives, T_frame_primitive, points)
+    return points, grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), d

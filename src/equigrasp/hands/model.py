@@ -42,13 +42,17 @@ class HandModel:
       sampled with a fixed seed and spread by farthest-point sampling, the budget split over
       links by exposed visual area (:mod:`equigrasp.hands.points`);
     * contact candidates (C, :attr:`contact_link_index`) with outward normals: on the declared
-      contact links (middle and distal phalanges, palm), the exposed visual-surface points whose
-      normal is within 50 degrees of the link's declared pad direction (palmar side);
+      contact links (middle and distal phalanges, palm), points ON THE COLLISION SURFACE (exposed
+      visual-surface samples projected onto the link's primitives; normals are the SDF
+      gradient) whose normal is within 50 degrees of the link's declared pad direction (palmar
+      side), outside every other link's primitives in the open pose (:mod:`~equigrasp.hands.points`);
     * :attr:`primitives`: the collision geoms as spheres, capsules, boxes, cylinders (mesh geoms
       replaced by an enclosing box or capsule); :meth:`signed_distance` is the minimum of their
-      exact signed distances, negative inside (:mod:`equigrasp.hands.collision`);
+      exact signed distances, negative inside (:mod:`equigrasp.hands.collision`). The
+      simulation model collides with exactly these primitives (:mod:`equigrasp.hands.sim`);
     * :attr:`self_collision_pairs`: link pairs that may collide with each other (non-adjacent,
-      not excluded by the model file, not already overlapping in the open pose);
+      not excluded by the model file, not already overlapping in the open pose); the
+      simulation model excludes every other pair, so both see the same pairs;
     * :attr:`fingertip_names` and :meth:`fingertip_frames`: one frame per finger near the tip.
 
     All pose-taking methods accept float32 or float64 inputs on any device and compute in that
@@ -78,9 +82,10 @@ class HandModel:
         samples = points.link_samples(model, bodies)
         weights = {body_of_name[n]: w for n, w in spec.surface_weights.items()}
         self.surface = points.surface_points(samples, link_of_body, spec.surface_points, weights)
-        self.contacts = points.contact_candidates(samples, body_of_name, link_of_body, spec.contact_links)
         self.primitives: tuple[collision.Primitive, ...] = tuple(
             collision.collision_primitives(model, link_of_body))
+        self.contacts = points.contact_candidates(samples, body_of_name, link_of_body, spec.contact_links,
+                                                  self.primitives, self._open_pose_link_frames(bodies))
         self._tips = _fingertip_table(spec, self.link_names)
         self._buffers: dict[tuple, PoseBuffers] = {}
         self._link_meshes: dict[str, trimesh.Trimesh] | None = None
@@ -163,9 +168,11 @@ class HandModel:
         """(B, F, 4, 4) T_object_fingertip in :attr:`fingertip_names` order."""
         return self.pose(rotation, translation, joints).fingertip_frames()
 
-    def signed_distance(self, points_object, rotation, translation, joints) -> torch.Tensor:
-        """(B, N) signed distance (m, negative inside) of ``points_object`` (B, N, 3) to the hand's primitives."""
-        return self.pose(rotation, translation, joints).signed_distance(points_object)
+    def signed_distance(self, points_object, rotation, translation, joints,
+                        max_distance: float | None = None) -> torch.Tensor:
+        """(B, N) signed distance (m, negative inside) of ``points_object`` (B, N, 3) to the hand's
+        primitives; exact below ``max_distance``, clamped to it above (see :meth:`HandPose.signed_distance`)."""
+        return self.pose(rotation, translation, joints).signed_distance(points_object, max_distance)
 
     def link_meshes(self) -> dict[str, trimesh.Trimesh]:
         """Link name -> its visual mesh in the link frame (links without one are left out).
@@ -207,6 +214,15 @@ class HandModel:
                 T_link_tip=torch.as_tensor(self._tips[1], dtype=dtype, device=device),
                 primitives=primitive_groups(self.primitives, dtype, device))
         return self._buffers[key]
+
+    def _open_pose_link_frames(self, bodies: list[int]) -> np.ndarray:
+        """(L, 4, 4) T_root_link in the canonical open pose, from MuJoCo's kinematics."""
+        model, data = self._mj_model, mujoco.MjData(self._mj_model)
+        data.qpos[model.jnt_qposadr[:model.njnt]] = self.canonical_open_pose().double().numpy()
+        mujoco.mj_kinematics(model, data)
+        T = np.tile(np.eye(4), (len(bodies), 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = data.xmat[bodies].reshape(-1, 3, 3), data.xpos[bodies]
+        return T
 
     def _find_self_collision_pairs(self, model: mujoco.MjModel) -> tuple[tuple[str, str], ...]:
         """Non-adjacent link pairs with primitives, minus the model's contact excludes and pairs

@@ -9,9 +9,15 @@ see :mod:`equigrasp.hands.meshes`) and thinned by farthest-point sampling to a c
 splits the hand's budget in proportion to exposed visual area (times an optional per-link
 weight), rounded to whole chunks, at least one chunk a link.
 
-Contact-candidate rule: on each declared contact link, keep the exposed visual-surface samples whose
-outward normal lies within ``PAD_CONE_DEG`` of the link's declared pad direction (the palmar
-side), then thin them by farthest-point sampling to the declared count.
+Contact-candidate rule: contacts lie on the collision surface, the surface that the hand SDF
+and the simulation see. The exposed visual-surface samples of each declared contact link are
+projected onto the surface of the union of that link's collision primitives (Newton steps on
+its SDF, :func:`~equigrasp.hands.collision.project_onto_union`), and their normals become the
+SDF gradient there. A projected point is kept if it converged onto that surface, is not on an
+edge, corner or crease (the gradient 10 um inside and outside equals its normal), lies outside
+every other link's primitives in the canonical open pose (not on a face hidden inside a
+neighbour) and its normal lies within ``PAD_CONE_DEG`` of the link's declared pad direction
+(the palmar side); the kept points are thinned by farthest-point sampling to the declared count.
 """
 
 from __future__ import annotations
@@ -23,13 +29,22 @@ import numpy as np
 import torch
 
 from equigrasp.errors import InvalidInputError
-from equigrasp.hands.meshes import LinkSamples, dense_samples, exposed, thin, visual_meshes
+from equigrasp.hands.collision import Primitive, project_onto_union, union_distance
+from equigrasp.hands.meshes import (
+    LinkSamples,
+    dense_samples,
+    exposed,
+    thin,
+    visual_meshes,
+)
 from equigrasp.hands.spec import ContactLink
 
 SURFACE_CHUNK = 32
 CONTACT_CHUNK = 8
 PAD_CONE_DEG = 50.0
 _DENSE = 4000  # dense samples per link before the exposure test and thinning
+_ON_SURFACE = 1e-9  # m: a projected contact candidate this close to the collision surface is on it
+_NORMAL_PROBE = 1e-5  # m: the SDF gradient this far inside and outside must equal the normal
 
 
 @dataclass(frozen=True)
@@ -128,20 +143,55 @@ def surface_points(samples: dict[int, LinkSamples], link_of_body: dict[int, int]
 
 
 def contact_candidates(samples: dict[int, LinkSamples], body_of_name: dict[str, int],
-                       link_of_body: dict[int, int], contacts: tuple[ContactLink, ...]) -> LinkPoints:
-    """Pad points of the declared contact links (see the module rule), in their declared order."""
+                       link_of_body: dict[int, int], contacts: tuple[ContactLink, ...],
+                       primitives: tuple[Primitive, ...], T_root_link_open: np.ndarray) -> LinkPoints:
+    """Pad points of the declared contact links (see the module rule), in their declared order.
+
+    Args:
+        primitives: the hand's collision primitives (links index the hand's links).
+        T_root_link_open: (L, 4, 4) link poses in the canonical open pose.
+    """
     cos_cone = np.cos(np.deg2rad(PAD_CONE_DEG))
+    T_root_primitive = [T_root_link_open[p.link] @ p.T_link_primitive for p in primitives]
     parts = []
     for c in contacts:
         if c.link not in body_of_name or body_of_name[c.link] not in samples:
             raise InvalidInputError(f"contact link {c.link!r} has no visual mesh in this hand")
         if c.count % CONTACT_CHUNK:
             raise InvalidInputError(f"contact link {c.link!r}: count must be a multiple of {CONTACT_CHUNK}")
-        s = samples[body_of_name[c.link]]
+        s, link = samples[body_of_name[c.link]], link_of_body[body_of_name[c.link]]
+        own = [p for p in primitives if p.link == link]
+        if not own:
+            raise InvalidInputError(f"contact link {c.link!r} has no collision geometry to put contacts on")
+        points, normals, on_surface = _onto_collision_surface(own, s.points)
+        others = [k for k, p in enumerate(primitives) if p.link != link]
+        outside = np.ones(len(points), dtype=bool)
+        if others:  # not on a face hidden inside another link (open pose)
+            T = T_root_link_open[link]
+            d, _ = union_distance([primitives[k] for k in others], [T_root_primitive[k] for k in others],
+                                  points @ T[:3, :3].T + T[:3, 3])
+            outside = d >= 0.0
         direction = np.asarray(c.pad_direction, float) / np.linalg.norm(c.pad_direction)
-        mask = s.normals @ direction >= cos_cone
+        mask = on_surface & outside & (normals @ direction >= cos_cone)
         if mask.sum() < c.count:
-            raise InvalidInputError(f"contact link {c.link!r}: only {mask.sum()} pad samples")
-        p, n = thin(s, c.count, mask)
-        parts.append((link_of_body[body_of_name[c.link]], p, n))
+            raise InvalidInputError(f"contact link {c.link!r}: only {mask.sum()} pad points on its collision surface")
+        p, n = thin(LinkSamples(s.link, s.area, points, normals), c.count, mask)
+        parts.append((link, p, n))
     return _chunked(parts, CONTACT_CHUNK)
+
+
+def _onto_collision_surface(primitives: list[Primitive], points: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Project link-frame ``points`` (N, 3) onto the union of one link's ``primitives``.
+
+    Returns:
+        points (N, 3), normals = SDF gradient (N, 3), and (N,) True where the point converged
+        onto the surface and is off edges, corners and creases (the gradient just inside and
+        just outside equals its normal).
+    """
+    T = [p.T_link_primitive for p in primitives]
+    points, normals, residual = project_onto_union(primitives, T, points)
+    ok = np.abs(residual) < _ON_SURFACE
+    for side in (-_NORMAL_PROBE, _NORMAL_PROBE):
+        _, grad = union_distance(primitives, T, points + side * normals)
+        ok &= np.einsum("ij,ij->i", grad, normals) > 1.0 - 1e-9
+    return points, normals, ok

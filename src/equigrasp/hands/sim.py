@@ -12,8 +12,17 @@ Layout of :func:`simulation_spec`:
   (``act_<first joint>``): Panda's two fingers. Shadow's J0/J1 coupling is not modelled
   (see :mod:`equigrasp.hands.shadow`);
 * joint damping / friction loss are replaced where the hand declares values (Allegro);
-* contact pairs/excludes and other options of the model file are kept; gravity and the
-  timestep are the scene's business;
+* the hand collides with exactly the geometry of :attr:`HandModel.primitives
+  <equigrasp.hands.model.HandModel.primitives>`: the model file's collision geoms are
+  replaced by one geom per primitive (same kind, size, link and pose; named
+  :func:`collision_geom_name`), which keeps the replaced geom's group, friction, condim,
+  solref, solimp, solmix and priority but gets contype = conaffinity = 1 and margin = gap = 0,
+  so MuJoCo's contact surface is the surface of the hand SDF. Visual meshes stay as they are
+  (non-colliding). Body masses and inertias are frozen to the model file's values first;
+* self-collision: the model file's contact pairs and excludes are dropped, and every pair of
+  links with primitives that is not in :attr:`HandModel.self_collision_pairs` is excluded,
+  so MuJoCo collides exactly the link pairs that the self-collision energy sees;
+* other options of the model file are kept; gravity and the timestep are the scene's business;
 * objects are added later with :func:`add_object_body` (a body with a free joint; the
   caller adds its geoms). A grasp ``T_object_root`` becomes the mocap pose
   ``T_world_object @ T_object_root``.
@@ -27,6 +36,8 @@ import mujoco
 import numpy as np
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.hands.collision import GEOM_TYPE
+from equigrasp.hands.mjcf import subtree_bodies
 
 MOCAP_BODY = "hand_mocap"
 ROOT_JOINT = "hand_root_free"
@@ -45,6 +56,8 @@ def simulation_spec(hand, *, kp: float | None = None, kv: float | None = None,
     for element in [*spec.actuators, *spec.tendons, *spec.equalities]:
         spec.delete(element)
     _override_joint_dynamics(spec, hand.spec.joint_damping, hand.spec.joint_frictionloss)
+    _collide_with_primitives(spec, hand)
+    _exclude_non_colliding_links(spec, hand)
     root = spec.body(hand.root_body)
     root.add_freejoint(name=ROOT_JOINT)
     spec.worldbody.add_body(name=MOCAP_BODY, mocap=True)
@@ -66,6 +79,53 @@ def _override_joint_dynamics(spec: mujoco.MjSpec, damping: float | None, frictio
             joint.damping = np.array([damping, 0.0, 0.0])
         if frictionloss is not None:
             joint.frictionloss = frictionloss
+
+
+def collision_geom_name(k: int) -> str:
+    """Name of the simulation geom of primitive ``k`` (index into ``HandModel.primitives``)."""
+    return f"hand_collision_{k}"
+
+
+def _collide_with_primitives(spec: mujoco.MjSpec, hand) -> None:
+    """Replace the hand's collision geoms by its primitives (see the module notes)."""
+    model = hand.mj_model
+    bodies = subtree_bodies(model, hand.root_body)
+    for element in [*spec.pairs, *spec.excludes]:
+        spec.delete(element)
+    for b in bodies:
+        body = spec.body(model.body(b).name)
+        _freeze_inertia(body, model, b)
+        for geom in [g for g in body.geoms if g.contype or g.conaffinity]:
+            spec.delete(geom)
+    for k, p in enumerate(hand.primitives):
+        g, quat = p.geom, np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(p.T_link_primitive[:3, :3]).ravel())
+        spec.body(hand.link_names[p.link]).add_geom(
+            name=collision_geom_name(k), type=GEOM_TYPE[p.kind], size=np.asarray(p.size, float),
+            pos=p.T_link_primitive[:3, 3], quat=quat, contype=1, conaffinity=1, margin=0.0, gap=0.0,
+            group=int(model.geom_group[g]), condim=int(model.geom_condim[g]),
+            friction=model.geom_friction[g], solref=model.geom_solref[g], solimp=model.geom_solimp[g],
+            solmix=float(model.geom_solmix[g]), priority=int(model.geom_priority[g]),
+            rgba=model.geom_rgba[g])
+
+
+def _freeze_inertia(body: mujoco.MjsBody, model: mujoco.MjModel, b: int) -> None:
+    """Give ``body`` the compiled mass and inertia of body ``b``, so new geoms do not change them."""
+    if body.explicitinertial:
+        return
+    body.explicitinertial = True
+    body.mass, body.ipos, body.iquat = float(model.body_mass[b]), model.body_ipos[b], model.body_iquat[b]
+    body.inertia = model.body_inertia[b]
+
+
+def _exclude_non_colliding_links(spec: mujoco.MjSpec, hand) -> None:
+    """Exclude every pair of links with primitives that is not a self-collision pair."""
+    carriers = sorted({hand.link_names[p.link] for p in hand.primitives}, key=hand.link_names.index)
+    colliding = {frozenset(pair) for pair in hand.self_collision_pairs}
+    for i, a in enumerate(carriers):
+        for b in carriers[i + 1:]:
+            if frozenset((a, b)) not in colliding:
+                spec.add_exclude(bodyname1=a, bodyname2=b)
 
 
 def actuator_groups(hand) -> list[tuple[int, ...]]:
@@ -132,6 +192,7 @@ class SimHand:
         actuators: (A,) actuator ids.
         actuator_joints: joint indices driven by each actuator (targets = their mean).
         link_bodies: (L,) body id of each link, in the hand's link order.
+        collision_geoms: (G,) geom id of each primitive, in ``HandModel.primitives`` order.
     """
 
     model: mujoco.MjModel
@@ -143,6 +204,7 @@ class SimHand:
     actuators: np.ndarray
     actuator_joints: tuple[tuple[int, ...], ...]
     link_bodies: np.ndarray
+    collision_geoms: np.ndarray
 
     def ctrl_from_joints(self, joints: np.ndarray) -> np.ndarray:
         """Actuator targets (..., A) from joint values (..., K)."""
@@ -178,4 +240,6 @@ def simulation_model(hand, spec: mujoco.MjSpec | None = None, **options) -> SimH
         actuators=np.array([model.actuator(f"act_{hand.joint_names[g[0]]}").id for g in groups]),
         actuator_joints=tuple(groups),
         link_bodies=np.array([model.body(n).id for n in hand.link_names]),
+        collision_geoms=np.array([model.geom(collision_geom_name(k)).id for k in range(len(hand.primitives))],
+                                 dtype=np.int64),
     )

@@ -1,0 +1,11 @@
+"""Grasp methods. Each satisfies :class:`GraspGenerator`; :class:`OracleGenerator` is the
+baseline that returns known grasps (the oracle row of a benchmark)."""
+
+from equigrasp.methods.base import (
+    GraspGenerator,
+    OracleGenerator,
+    check_cloud,
+    draw_indices,
+)
+
+__all__ = ["GraspGenerator", "OracleGenerator", "check_cloud", "draw_indices"]

@@ -1,0 +1,165 @@
+"""Judge many grasps: serially, over a local process pool, or as Ray tasks.
+
+One call, :func:`judge_grasps`, builds the scene once in the caller, sends it once to each
+worker, and returns one :class:`~equigrasp.sim.shake.ShakeResult` per grasp, in input order.
+Verdicts do not depend on the backend or on how grasps are split among workers (every grasp
+starts from a reset of its own MjData; checked in the tests).
+
+Backends:
+
+* ``"serial"``: in this process.
+* ``"process"`` (default): a :class:`concurrent.futures.ProcessPoolExecutor`. On Linux workers
+  are forked (they inherit the scene without pickling it, and do not re-import torch, as
+  PyTorch's DataLoader does); elsewhere, or with ``start_method="spawn"``, they are spawned and
+  the scene is pickled to each once. Workers use only MuJoCo and NumPy.
+* ``"ray"``: Ray tasks (``pip install 'equigrasp[distributed]'``); ``address=None`` starts or
+  joins a local Ray instance, ``address="ray://host:10001"`` (or ``"auto"``) a cluster.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from equigrasp.errors import InvalidInputError, MissingExtraError
+from equigrasp.sim.scene import Scene, build_scene
+from equigrasp.sim.shake import ShakeResult, ShakeTest
+
+BACKENDS = ("serial", "process", "ray")
+
+# A grasp as the workers see it: T_object_root (4, 4), joints (K,), pregrasp (K,) | None,
+# squeeze (K,) | None, T_world_object (4, 4) | None.
+Task = tuple[np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None", "np.ndarray | None"]
+
+
+def grasp_tasks(grasps, scene: Scene, T_world_object: np.ndarray | None = None) -> list[Task]:
+    """Turn a :class:`~equigrasp.grasp.Grasp` batch into float64 NumPy tasks for ``scene``.
+
+    Raises InvalidInputError if the grasps belong to another hand or use another joint order.
+    """
+    if grasps.hand != scene.hand_name:
+        raise InvalidInputError(f"grasps are for hand {grasps.hand!r} but the scene holds {scene.hand_name!r}; "
+                                "build the scene with the grasps' hand")
+    if tuple(grasps.joint_names) != scene.joint_names:
+        raise InvalidInputError(f"grasp joint order differs from hand {scene.hand_name!r}'s; read grasp files "
+                                "with Grasp.load, which reorders joints to the hand's order")
+    grasps.validate()
+    T = np.tile(np.eye(4), (len(grasps), 1, 1))
+    T[:, :3, :3] = _numpy(grasps.rotation)
+    T[:, :3, 3] = _numpy(grasps.translation)
+    joints = _numpy(grasps.joints)
+    pre = None if grasps.pregrasp_joints is None else _numpy(grasps.pregrasp_joints)
+    squeeze = None if grasps.squeeze_joints is None else _numpy(grasps.squeeze_joints)
+    placed = None if T_world_object is None else np.asarray(T_world_object, np.float64)
+    return [(T[i], joints[i], None if pre is None else pre[i], None if squeeze is None else squeeze[i], placed)
+            for i in range(len(grasps))]
+
+
+def judge_grasps(grasps, obj, config="default", *, hand=None, backend: str = "process",
+                 workers: int | None = None, address: str | None = None,
+                 start_method: str | None = None, T_world_object: np.ndarray | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> list[ShakeResult]:
+    """Shake-test every grasp of ``grasps`` on ``obj``.
+
+    Args:
+        grasps: a :class:`~equigrasp.grasp.Grasp` batch (B grasps of one hand, object frame).
+        obj: the ObjectModel or built-in object id the grasps are expressed on.
+        config: preset name or :class:`~equigrasp.sim.config.ShakeConfig`.
+        hand: HandModel to use (default: ``get_hand(grasps.hand)``).
+        backend: ``"serial"``, ``"process"`` or ``"ray"``.
+        workers: processes (``"process"``; default: all CPUs of this machine) or tasks in flight
+            (``"ray"``; default: the cluster's CPUs).
+        address: Ray cluster address; None runs Ray locally.
+        start_method: multiprocessing start method for ``"process"`` (default: fork on Linux,
+            else spawn).
+        T_world_object: (4, 4) where object and grasps are placed in the world (identity).
+        progress: called as ``progress(done, total)`` after each finished grasp.
+
+    Returns:
+        B results in input order.
+    """
+    if backend not in BACKENDS:
+        raise InvalidInputError(f"backend={backend!r}; choose one of {', '.join(BACKENDS)}")
+    from equigrasp.hands import get_hand
+
+    scene = build_scene(hand if hand is not None else get_hand(grasps.hand), obj, config)
+    return judge_tasks(scene, grasp_tasks(grasps, scene, T_world_object), backend=backend, workers=workers,
+                       address=address, start_method=start_method, progress=progress)
+
+
+def judge_tasks(scene: Scene, tasks: Sequence[Task], *, backend: str = "process", workers: int | None = None,
+                address: str | None = None, start_method: str | None = None,
+                progress: Callable[[int, int], None] | None = None) -> list[ShakeResult]:
+    """Judge prepared :data:`Task` tuples in ``scene`` with the chosen backend (see :func:`judge_grasps`)."""
+    if backend not in BACKENDS:
+        raise InvalidInputError(f"backend={backend!r}; choose one of {', '.join(BACKENDS)}")
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"workers={workers} must be >= 1")
+    if not tasks:
+        return []
+    if backend == "ray":
+        from equigrasp.sim.ray_backend import judge_with_ray
+
+        results = judge_with_ray(scene, tasks, address=address, max_in_flight=workers)
+        if progress is not None:
+            progress(len(results), len(results))
+        return results
+    workers = workers or os.cpu_count() or 1
+    if backend == "serial" or workers == 1 or len(tasks) == 1:
+        judge = ShakeTest(scene)
+        results = []
+        for task in tasks:
+            results.append(_judge(judge, task))
+            if progress is not None:
+                progress(len(results), len(tasks))
+        return results
+    return list(_pool_map(scene, tasks, workers, start_method, progress))
+
+
+def _pool_map(scene: Scene, tasks: Sequence[Task], workers: int, start_method: str | None,
+              progress) -> Iterator[ShakeResult]:
+    method = start_method or ("fork" if sys.platform.startswith("linux") else "spawn")
+    context = multiprocessing.get_context(method)
+    workers = min(workers, len(tasks))
+    chunk = max(1, min(8, len(tasks) // (4 * workers)))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                             initargs=(scene,)) as pool:
+        for i, result in enumerate(pool.map(_judge_in_worker, tasks, chunksize=chunk)):
+            if progress is not None:
+                progress(i + 1, len(tasks))
+            yield result
+
+
+_WORKER_JUDGE: ShakeTest | None = None  # one judge per worker process, set by _init_worker
+
+
+def _init_worker(scene: Scene) -> None:
+    global _WORKER_JUDGE
+    _WORKER_JUDGE = ShakeTest(scene)
+
+
+def _judge_in_worker(task: Task) -> ShakeResult:
+    return _judge(_WORKER_JUDGE, task)
+
+
+def _judge(judge: ShakeTest, task: Task) -> ShakeResult:
+    T_object_root, joints, pregrasp, squeeze, placed = task
+    return judge(T_object_root, joints, pregrasp_joints=pregrasp, squeeze_joints=squeeze, T_world_object=placed)
+
+
+def _numpy(tensor) -> np.ndarray:
+    return tensor.detach().cpu().double().numpy()
+
+
+def require_ray():
+    """Import ray, or raise MissingExtraError naming the ``distributed`` extra."""
+    try:
+        import ray
+    except ImportError:
+        raise MissingExtraError("the Ray backend needs ray: pip install 'equigrasp[distributed]'") from None
+    return ray
