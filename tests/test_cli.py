@@ -103,3 +103,25 @@ def test_console_script_runs():
     result = subprocess.run([sys.executable, "-m", "equigrasp.cli", "--version"],
                             capture_output=True, text=True, check=False)
     assert result.returncode == 0 and result.stdout.startswith("equigrasp ")
+
+
+def test_import_command_converts_and_refuses_unknown_formats(tmp_path, capsys):
+    import h5py
+    import numpy as np
+
+    source = tmp_path / "Mug_abc_0.01.h5"  # an ACRONYM file: one positive, one negative grasp
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[1, :3, 3] = [0.0, 0.0, 0.05]
+    with h5py.File(source, "w") as f:
+        f["grasps/transforms"] = T
+        f["grasps/qualities/flex/object_in_gripper"] = np.array([1, 0])
+        f["gripper/configuration"] = np.array([0.04])
+        f["gripper/type"] = b"panda"
+        f["object/file"] = b"meshes/Mug/abc.obj"
+        f["object/scale"] = 0.01
+    code, out, _ = run(capsys, "import", "acronym", str(source), "--out", str(tmp_path / "out"))
+    assert code == 0, out
+    files = sorted(p.name for p in (tmp_path / "out").glob("*.h5"))
+    assert len(files) == 1
+    code, _, err = run(capsys, "import", "graspnet1b", str(source), "--out", str(tmp_path / "o2"))
+    assert code == 2 and "acronym" in err

@@ -90,6 +90,12 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _import(args: argparse.Namespace) -> int:
+    from equigrasp.data.importers import run_import_command
+
+    return run_import_command(args.format, args.path, args.out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from equigrasp import __version__
 
@@ -126,6 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="preset whose pregrasp/squeeze rule fills grasps without their own")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(run=_export)
+
+    p = sub.add_parser("import", help="convert a public grasp dataset into equigrasp grasp files")
+    p.add_argument("format", help="dexgraspnet, multidex, dexgraspanything or acronym")
+    p.add_argument("path", help="a source file or a folder of them")
+    p.add_argument("--out", required=True, help="output folder (one grasp file per object)")
+    p.set_defaults(run=_import)
 
     p = sub.add_parser("demo", help="load the default hand and object and draw them")
     p.add_argument("--hand", default="shadow", help="hand name (see `equigrasp hands`)")

@@ -1,0 +1,1 @@
+"""Grasp data: synthesis, importers, datasets."""
