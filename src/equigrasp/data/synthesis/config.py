@@ -1,0 +1,115 @@
+"""Configuration of DexGraspNet-style synthesis: energy weights, annealing schedule, initialisation.
+
+Defaults are DexGraspNet's (REFERENCE.md "DexGraspNet synthesis energy"):
+``E = E_fc + 100 E_dis + 100 E_pen + 10 E_spen + 1 E_joints``; RMSProp, step 0.005, simulated
+annealing from T0 = 18, x0.95 every 30 steps, contact resampling p = 0.5, 6000 iterations,
+500 grasps per object, 4 contacts, 2000 FPS object points. Fields not in REFERENCE.md
+(RMSProp ``mu``, step-size decay period, initial distances and jitter) are named as such below.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from equigrasp.errors import InvalidInputError
+
+ROTATION_REPRESENTATIONS = ("rot6d", "axis_angle")
+SELF_PENETRATION_TERMS = ("primitive", "keypoint")
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """All knobs of one synthesis run (validated on construction).
+
+    Energy (weights multiply the named terms of :mod:`equigrasp.data.synthesis.energy`):
+        weight_fc, weight_dis, weight_pen, weight_spen, weight_joints.
+        num_contacts: contact points chosen per grasp from the hand's contact candidates (4).
+        num_object_points: FPS object surface points for ``E_pen`` (2000).
+        self_penetration: ``"primitive"`` (exact primitive SDFs between links that may collide,
+            :func:`equigrasp.physics.self_penetration_energy`) or ``"keypoint"`` (DexGraspNet's
+            hinge on pairwise distances, here over the posed origins of the contact links and
+            the fingertips, :func:`equigrasp.physics.keypoint_self_penetration`).
+        spen_threshold: keypoint hinge distance (m, DexGraspNet 0.02).
+
+    Optimisation:
+        batch_size (500), iterations (6000), step_size (0.005), step_size_period (DexGraspNet's
+        default 50: the step size is multiplied by ``temperature_decay`` every that many steps),
+        rmsprop_mu (DexGraspNet 0.98: weight of the NEW squared gradient in its moving average),
+        starting_temperature (18), temperature_decay (0.95), annealing_period (30),
+        switch_probability (0.5: each contact index is redrawn with this probability per step),
+        rotation: ``"rot6d"`` or ``"axis_angle"``, the optimised rotation coordinates (both map
+        exactly onto SO(3)).
+
+    Initialisation (:mod:`equigrasp.data.synthesis.init`):
+        distance_lower, distance_upper: palm centre to the convex-hull point along its outward
+            normal (m; ours: DexGraspNet's 0.2-0.3 are root-to-hull in its own units).
+        cone_angle: the palm axis is tilted off the inward hull normal by up to this (rad, pi/6).
+        joint_jitter: joint noise std as a fraction of each joint's range (DexGraspNet 0.1).
+    """
+
+    weight_fc: float = 1.0
+    weight_dis: float = 100.0
+    weight_pen: float = 100.0
+    weight_spen: float = 10.0
+    weight_joints: float = 1.0
+    num_contacts: int = 4
+    num_object_points: int = 2000
+    self_penetration: str = "primitive"
+    spen_threshold: float = 0.02
+    batch_size: int = 500
+    iterations: int = 6000
+    step_size: float = 0.005
+    step_size_period: int = 50
+    rmsprop_mu: float = 0.98
+    starting_temperature: float = 18.0
+    temperature_decay: float = 0.95
+    annealing_period: int = 30
+    switch_probability: float = 0.5
+    rotation: str = "rot6d"
+    distance_lower: float = 0.04
+    distance_upper: float = 0.07
+    cone_angle: float = math.pi / 6
+    joint_jitter: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("weight_fc", "weight_dis", "weight_pen", "weight_spen", "weight_joints",
+                     "spen_threshold", "distance_lower", "cone_angle", "joint_jitter"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise InvalidInputError(f"SynthesisConfig.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("step_size", "starting_temperature"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise InvalidInputError(f"SynthesisConfig.{name} must be a finite number > 0, got {value!r}")
+        for name in ("num_contacts", "num_object_points", "batch_size", "iterations", "step_size_period",
+                     "annealing_period"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise InvalidInputError(f"SynthesisConfig.{name} must be an integer >= 1, got {value!r}")
+        for name in ("rmsprop_mu", "temperature_decay", "switch_probability"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise InvalidInputError(f"SynthesisConfig.{name} must be in [0, 1], got {value!r}")
+        if self.rotation not in ROTATION_REPRESENTATIONS:
+            raise InvalidInputError(f"SynthesisConfig.rotation must be one of {ROTATION_REPRESENTATIONS}, "
+                                    f"got {self.rotation!r}")
+        if self.self_penetration not in SELF_PENETRATION_TERMS:
+            raise InvalidInputError(f"SynthesisConfig.self_penetration must be one of {SELF_PENETRATION_TERMS}, "
+                                    f"got {self.self_penetration!r}")
+        if not self.distance_upper >= self.distance_lower:
+            raise InvalidInputError(f"SynthesisConfig needs distance_upper >= distance_lower, got "
+                                    f"{self.distance_upper!r} < {self.distance_lower!r}")
+        if self.cone_angle > math.pi:
+            raise InvalidInputError(f"SynthesisConfig.cone_angle must be in [0, pi] rad, got {self.cone_angle!r}")
+
+    @property
+    def weights(self) -> dict[str, float]:
+        """Weight of each named energy term (keys: :data:`~equigrasp.data.synthesis.energy.TERM_NAMES`)."""
+        return {"fc": self.weight_fc, "dis": self.weight_dis, "pen": self.weight_pen,
+                "spen": self.weight_spen, "joints": self.weight_joints}
+
+    @property
+    def rotation_dim(self) -> int:
+        """Number of optimised rotation coordinates (6 for ``rot6d``, 3 for ``axis_angle``)."""
+        return 6 if self.rotation == "rot6d" else 3

@@ -1,0 +1,198 @@
+"""RMSProp with simulated annealing and contact resampling (DexGraspNet's ``Annealing`` optimiser).
+
+One step, for all B grasps of one object at once:
+
+1. ``s = step_size * decay^(k // step_size_period)``; ``v = mu * mean_B(g^2) + (1 - mu) v``;
+   ``x' = x - s g / (sqrt(v) + 1e-6)`` on ``x = (translation, rotation coordinates, joints)``.
+2. Each of the M contact indices is redrawn uniformly over the C candidates with probability
+   ``switch_probability``.
+3. Energy and gradient at ``(x', contacts')``; each grasp accepts with the Metropolis rule
+   (:func:`metropolis_accept`) at ``T = T0 * decay^(k // annealing_period)``; rejected grasps
+   keep their old pose, contacts, energy and gradient.
+
+Every random draw comes from the caller's ``torch.Generator``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+from equigrasp.data.synthesis.config import SynthesisConfig
+from equigrasp.data.synthesis.energy import (
+    TERM_NAMES,
+    SynthesisProblem,
+    energy_terms,
+    total_energy,
+)
+from equigrasp.data.synthesis.init import initial_poses
+from equigrasp.errors import InvalidInputError
+from equigrasp.geometry.so3 import (
+    exp,
+    log,
+    matrix_to_rot6d,
+    require_generator,
+    rot6d_to_matrix,
+)
+from equigrasp.hands.model import HandModel
+from equigrasp.objects.model import ObjectModel
+
+
+@dataclass
+class SynthesisState:
+    """Optimiser state of B grasps: x (B, 3 + r + K) = (translation, rotation coords, joints),
+    contact_index (B, M), terms (name -> (B,)), energy (B,), grad (B, D), ema (D,) RMSProp average."""
+
+    x: torch.Tensor
+    contact_index: torch.Tensor
+    terms: dict[str, torch.Tensor]
+    energy: torch.Tensor
+    grad: torch.Tensor
+    ema: torch.Tensor
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """Final grasps and the log of a run.
+
+    rotation (B, 3, 3), translation (B, 3): T_object_root; joints (B, K); contact_index (B, M);
+    terms: name -> (B,) final unweighted terms; energy (B,) final weighted total;
+    history: name -> (iterations + 1,) batch-mean of each term, ``"total"`` and (per step)
+    ``"accept"`` (fraction accepted); seconds: wall time of the optimisation loop.
+    """
+
+    rotation: torch.Tensor
+    translation: torch.Tensor
+    joints: torch.Tensor
+    contact_index: torch.Tensor
+    terms: dict[str, torch.Tensor]
+    energy: torch.Tensor
+    history: dict[str, torch.Tensor]
+    seconds: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def temperature_at(step: int, config: SynthesisConfig) -> float:
+    """Annealing temperature ``T0 * decay^(step // annealing_period)``."""
+    return config.starting_temperature * config.temperature_decay ** (step // config.annealing_period)
+
+
+def step_size_at(step: int, config: SynthesisConfig) -> float:
+    """RMSProp step ``step_size * decay^(step // step_size_period)``."""
+    return config.step_size * config.temperature_decay ** (step // config.step_size_period)
+
+
+def metropolis_accept(energy_old: torch.Tensor, energy_new: torch.Tensor, temperature: float,
+                      generator: torch.Generator) -> torch.Tensor:
+    """(B,) bool: accept with probability ``min(1, exp((E_old - E_new) / T))`` (one uniform per grasp)."""
+    require_generator(generator, "metropolis_accept")
+    if not temperature > 0:
+        raise InvalidInputError(f"temperature must be > 0, got {temperature!r}")
+    u = torch.rand(energy_old.shape, generator=generator, dtype=energy_old.dtype)
+    return u < torch.exp((energy_old - energy_new) / temperature)
+
+
+def resample_contacts(contact_index: torch.Tensor, num_candidates: int, probability: float,
+                      generator: torch.Generator) -> torch.Tensor:
+    """(B, M): each index redrawn uniformly in [0, num_candidates) with ``probability``."""
+    require_generator(generator, "resample_contacts")
+    switch = torch.rand(contact_index.shape, generator=generator) < probability
+    fresh = torch.randint(num_candidates, contact_index.shape, generator=generator)
+    return torch.where(switch, fresh, contact_index)
+
+
+def encode(rotation: torch.Tensor, translation: torch.Tensor, joints: torch.Tensor, config: SynthesisConfig) -> torch.Tensor:
+    """(B, 3 + r + K) optimisation coordinates of T_object_root and joints."""
+    rot = matrix_to_rot6d(rotation) if config.rotation == "rot6d" else log(rotation)
+    return torch.cat([translation, rot, joints], dim=-1)
+
+
+def decode(x: torch.Tensor, config: SynthesisConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Inverse of :func:`encode`: rotation (B, 3, 3) exactly in SO(3), translation (B, 3), joints (B, K)."""
+    r = config.rotation_dim
+    rot = x[:, 3:3 + r]
+    rotation = rot6d_to_matrix(rot) if config.rotation == "rot6d" else exp(rot)
+    return rotation, x[:, :3], x[:, 3 + r:]
+
+
+def evaluate(problem: SynthesisProblem, x: torch.Tensor, contact_index: torch.Tensor,
+             timings: dict[str, float] | None = None):
+    """Terms (name -> (B,), detached), weighted total (B,) and its gradient (B, D) at ``x``."""
+    x = x.detach().requires_grad_(True)
+    start = time.perf_counter()
+    rotation, translation, joints = decode(x, problem.config)
+    pose = problem.hand.pose(rotation, translation, joints)
+    if timings is not None:
+        timings["fk"] = timings.get("fk", 0.0) + time.perf_counter() - start
+    terms = energy_terms(problem, pose, joints, contact_index, timings)
+    total = total_energy(terms, problem.config.weights)
+    start = time.perf_counter()
+    (grad,) = torch.autograd.grad(total.sum(), x)
+    if timings is not None:
+        timings["backward"] = timings.get("backward", 0.0) + time.perf_counter() - start
+    return {n: t.detach() for n, t in terms.items()}, total.detach(), grad
+
+
+def initial_state(problem: SynthesisProblem, generator: torch.Generator, dtype: torch.dtype = torch.float32,
+                  timings: dict[str, float] | None = None) -> SynthesisState:
+    """Initial poses (:func:`~equigrasp.data.synthesis.init.initial_poses`), uniform contacts, energy."""
+    cfg = problem.config
+    rotation, translation, joints = initial_poses(problem.hand, problem.obj, cfg, generator)
+    x = encode(rotation, translation, joints, cfg).to(dtype)
+    num_candidates = problem.hand.contact_link_index.shape[0]
+    contact_index = torch.randint(num_candidates, (cfg.batch_size, cfg.num_contacts), generator=generator)
+    terms, energy, grad = evaluate(problem, x, contact_index, timings)
+    return SynthesisState(x, contact_index, terms, energy, grad, torch.zeros(x.shape[1], dtype=dtype))
+
+
+def anneal_step(problem: SynthesisProblem, state: SynthesisState, step: int, generator: torch.Generator,
+                timings: dict[str, float] | None = None) -> torch.Tensor:
+    """One RMSProp + annealing step (module steps 1-3), updating ``state`` in place; returns accepted (B,)."""
+    cfg = problem.config
+    state.ema = cfg.rmsprop_mu * state.grad.square().mean(0) + (1 - cfg.rmsprop_mu) * state.ema
+    x_new = state.x - step_size_at(step, cfg) * state.grad / (state.ema.sqrt() + 1e-6)
+    num_candidates = problem.hand.contact_link_index.shape[0]
+    index_new = resample_contacts(state.contact_index, num_candidates, cfg.switch_probability, generator)
+    terms, energy, grad = evaluate(problem, x_new, index_new, timings)
+    accept = metropolis_accept(state.energy, energy, temperature_at(step, cfg), generator)
+    keep = accept[:, None]
+    state.x = torch.where(keep, x_new, state.x)
+    state.contact_index = torch.where(keep, index_new, state.contact_index)
+    state.grad = torch.where(keep, grad, state.grad)
+    state.energy = torch.where(accept, energy, state.energy)
+    state.terms = {n: torch.where(accept, terms[n], state.terms[n]) for n in TERM_NAMES}
+    return accept
+
+
+def synthesise(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, *, generator: torch.Generator,
+               problem: SynthesisProblem | None = None, profile: bool = False) -> SynthesisResult:
+    """Run ``config.iterations`` annealing steps on ``config.batch_size`` grasps of one object.
+
+    Args:
+        hand, obj: the hand and the object (object frame = the mesh frame).
+        generator: the only source of randomness (object points, initial poses, contacts, acceptance).
+        problem: a prebuilt :class:`SynthesisProblem` for this hand, object and config (else built here).
+        profile: also return per-stage wall seconds (fk, contacts, each term, backward) in ``timings``.
+    """
+    require_generator(generator, "synthesise")
+    if problem is None:
+        problem = SynthesisProblem.build(hand, obj, config, generator)
+    elif problem.hand is not hand or problem.obj is not obj or problem.config != config:
+        raise InvalidInputError("problem was built for another hand, object or config; build it with "
+                                "SynthesisProblem.build(hand, obj, config, generator)")
+    timings: dict[str, float] | None = {} if profile else None
+    start = time.perf_counter()
+    state = initial_state(problem, generator, timings=timings)
+    log = {n: [state.terms[n].mean()] for n in TERM_NAMES} | {"total": [state.energy.mean()], "accept": []}
+    for step in range(config.iterations):
+        accept = anneal_step(problem, state, step, generator, timings)
+        for n in TERM_NAMES:
+            log[n].append(state.terms[n].mean())
+        log["total"].append(state.energy.mean())
+        log["accept"].append(accept.float().mean())
+    seconds = time.perf_counter() - start
+    rotation, translation, joints = decode(state.x, config)
+    return SynthesisResult(rotation, translation, joints, state.contact_index, state.terms, state.energy,
+                           {n: torch.stack(v) for n, v in log.items()}, seconds, timings or {})
