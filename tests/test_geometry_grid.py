@@ -8,7 +8,7 @@ import torch
 
 from equigrasp.errors import InvalidInputError
 from equigrasp.geometry import cell_volume, covering_radius, grid_size, random_rotation, so3_grid
-from equigrasp.geometry.so3_grid import healpix_max_pixel_radius, healpix_pix2ang_nested
+from equigrasp.geometry.rotation_grid import healpix_max_pixel_radius, healpix_pix2ang_nested
 
 F64 = torch.float64
 

@@ -55,7 +55,7 @@ from equigrasp.geometry.so3 import (
     slerp,
     vee,
 )
-from equigrasp.geometry.so3_grid import (
+from equigrasp.geometry.rotation_grid import (
     SO3_VOLUME,
     cell_volume,
     covering_radius,
