@@ -41,3 +41,9 @@ needs_shapes = pytest.mark.skipif(
     not (installed("pybullet") and installed("manifold3d")),
     reason="shapes set needs pybullet and manifold3d (pip install 'equigrasp[shapes]')",
 )
+
+
+def needs_hand(*names: str) -> pytest.MarkDecorator:
+    """Skip unless every named hand's asset package is installed."""
+    reasons = [r for r in map(missing_hand_reason, names) if r]
+    return pytest.mark.skipif(bool(reasons), reason="; ".join(reasons) or "installed")

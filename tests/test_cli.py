@@ -13,6 +13,7 @@ from PIL import Image
 from equigrasp import _assets
 from equigrasp.cli import main
 from equigrasp.errors import MissingExtraError
+from extras import needs_hand
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -105,6 +106,7 @@ def test_console_script_runs():
     assert result.returncode == 0 and result.stdout.startswith("equigrasp ")
 
 
+@needs_hand("panda")
 def test_import_command_converts_and_refuses_unknown_formats(tmp_path, capsys):
     import h5py
     import numpy as np

@@ -9,6 +9,7 @@ import torch
 
 from equigrasp.geometry.so3 import random_rotation
 from equigrasp.hands import get_hand, hand_names
+from extras import needs_hand
 
 
 def random_grasps(hand, batch: int, seed: int, dtype=torch.float64):
@@ -67,6 +68,7 @@ def test_shadow_fingertips_are_the_model_tip_sites():
         assert np.abs(tips[b, :, :3, 3].numpy() - expected).max() < 1e-6
 
 
+@needs_hand("allegro")
 def test_allegro_fk_matches_pytorch_kinematics_urdf_reading():
     import pytorch_kinematics as pk
 
@@ -172,6 +174,7 @@ def test_curling_fingers_moves_tips_along_the_palm_normal(name):
     assert bool((moved[fingers] @ hand.palm_normal.double() > 0.01).all())
 
 
+@needs_hand("panda")
 def test_panda_fingers_lie_along_the_approach_direction():
     hand = get_hand("panda")
     eye, zero = torch.eye(3)[None], torch.zeros(1, 3)
@@ -191,6 +194,7 @@ def test_shadow_wrist_and_palm_sit_where_the_importers_expect():
         assert torch.allclose(T[i, :3, :3], torch.eye(3, dtype=torch.float64), atol=1e-7)
 
 
+@needs_hand("panda")
 def test_second_derivatives_need_plain_autograd():
     hand = get_hand("panda")
     rotation, translation, joints = random_grasps(hand, 1, seed=6)

@@ -10,6 +10,7 @@ import torch
 
 from equigrasp.errors import MissingExtraError, UnknownNameError
 from equigrasp.hands import HandModel, get_hand, get_spec, hand_names
+from extras import needs_hand
 
 DOF = {"shadow": 24, "allegro": 16, "leap": 16, "panda": 2}
 SHADOW_JOINTS = ["WRJ1", "WRJ0", "FFJ3", "FFJ2", "FFJ1", "FFJ0", "MFJ3", "MFJ2", "MFJ1", "MFJ0",
@@ -77,6 +78,7 @@ def test_shadow_joint_names_and_root_follow_the_documented_order():
     assert ("robot0:palm", "robot0:ffproximal") not in pairs  # adjacent through the knuckle
 
 
+@needs_hand("panda")
 def test_panda_open_pose_is_fully_open():
     hand = get_hand("panda")
     assert hand.canonical_open_pose().tolist() == pytest.approx([0.04, 0.04])

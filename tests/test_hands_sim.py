@@ -13,6 +13,7 @@ from equigrasp.geometry.primitives import primitive_sdf
 from equigrasp.hands import get_hand, hand_names
 from equigrasp.hands.collision import GEOM_TYPE, primitive_mesh
 from equigrasp.hands.sim import add_object_body, simulation_model
+from extras import needs_hand
 
 ACTUATORS = {"shadow": 24, "allegro": 16, "leap": 16, "panda": 1}
 
@@ -116,6 +117,7 @@ def test_moving_the_mocap_body_moves_the_hand():
     assert np.abs(data.xpos[sim.link_bodies[0]] - [0.05, 0, 0]).max() < 2e-3
 
 
+@needs_hand("panda")
 def test_panda_fingers_mirror_each_other_under_one_actuator():
     hand = get_hand("panda")
     sim = hand.mujoco_model()

@@ -12,6 +12,7 @@ from equigrasp.data.importers import import_grasps
 from equigrasp.data.importers.acronym import acronym_object
 from equigrasp.errors import InvalidInputError
 from equigrasp.hands import get_hand
+from extras import needs_hand
 
 
 def write_acronym(path, transforms, success, configuration=(0.04,), gripper=b"panda"):
@@ -36,6 +37,7 @@ def random_transforms(n, seed=2):
     return T
 
 
+@needs_hand("panda")
 def test_gripper_frame_maps_to_panda_hand(tmp_path):
     T = random_transforms(6)
     path = tmp_path / "Mug_10f6e09036350e92b3f21f1137c3c347_0.0123.h5"
@@ -61,6 +63,7 @@ def test_gripper_frame_maps_to_panda_hand(tmp_path):
     assert acronym_object(path) == ("meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj", 0.0123)
 
 
+@needs_hand("panda")
 def test_configuration_sets_both_fingers_and_is_clipped(tmp_path):
     write_acronym(tmp_path / "a.h5", random_transforms(2), [1, 0], configuration=(0.03,))
     assert torch.allclose(import_grasps("acronym", tmp_path / "a.h5")["a"].joints, torch.full((2, 2), 0.03))
@@ -70,6 +73,7 @@ def test_configuration_sets_both_fingers_and_is_clipped(tmp_path):
         import_grasps("acronym", tmp_path / "b.h5", out_of_range="error")
 
 
+@needs_hand("panda")
 def test_folder_of_files(tmp_path):
     write_acronym(tmp_path / "Cup_1_0.02.h5", random_transforms(3, 3), [1, 1, 0])
     write_acronym(tmp_path / "Bowl_2_0.01.h5", random_transforms(2, 4), [0, 1])

@@ -17,6 +17,7 @@ from equigrasp.data.importers import (
 )
 from equigrasp.errors import UnknownNameError
 from equigrasp.grasp import Grasp
+from extras import needs_hand
 
 
 def test_formats_registered():
@@ -25,6 +26,7 @@ def test_formats_registered():
         import_grasps("graspnet-1billion", ".")
 
 
+@needs_hand("panda")
 def test_run_import_command_writes_loadable_shards(tmp_path, capsys):
     write_acronym(tmp_path / "Mug_a_0.02.h5", random_transforms(4), [1, 0, 0, 1])
     out = tmp_path / "out"

@@ -18,6 +18,7 @@ from equigrasp.physics import (
     self_penetration_energy,
     self_penetration_max,
 )
+from extras import needs_hand
 
 F64 = torch.float64
 
@@ -192,6 +193,7 @@ def test_joint_limit_violation():
         joint_limit_violation(q, limits.flip(1))
 
 
+@needs_hand("panda")
 def test_samples_for_another_hand_are_rejected(shadow):
     samples = SelfCollisionPoints.for_hand(get_hand("panda"))
     with pytest.raises(InvalidInputError, match="for_hand"):
