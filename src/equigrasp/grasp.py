@@ -134,9 +134,8 @@ class Grasp:
         scale = torch.as_tensor(scale, dtype=self.rotation.dtype)
         require(rotation.shape == (3, 3) and translation.shape == (3,),
                 "transform takes rotation (3, 3) and translation (3,)")
-        r = rotation.double()
-        require(bool((r.T @ r - torch.eye(3, dtype=r.dtype)).abs().max() < 1e-4)
-                and float(torch.linalg.det(r)) > 0,
+        err, det = _orthonormality(rotation)
+        require(float(err) < 1e-4 and float(det) > 0,
                 "transform needs a proper rotation (orthonormal, det +1); got a matrix that is not")
         require(bool(scale > 0), f"scale must be positive, got {float(scale)}")
         moved = {
@@ -175,10 +174,7 @@ class Grasp:
             if bad.any():
                 first = int(bad.reshape(len(value), -1).any(-1).nonzero()[0, 0])
                 raise InvalidInputError(f"{source}: {name} of grasp {first} is not finite")
-        r = self.rotation.double()
-        eye = torch.eye(3, dtype=r.dtype)
-        err = (r.transpose(-1, -2) @ r - eye).abs().amax(dim=(-1, -2))
-        det = torch.linalg.det(r)
+        err, det = _orthonormality(self.rotation)
         bad = (err > 1e-3) | (det < 0)
         if bad.any():
             first = int(bad.nonzero()[0, 0])
@@ -288,6 +284,13 @@ def _reorder_joints(grasp: Grasp, target: tuple[str, ...], source: str) -> Grasp
     order = torch.tensor([grasp.joint_names.index(n) for n in target])
     fields = {n: getattr(grasp, n)[:, order] for n in _JOINT_FIELDS if getattr(grasp, n) is not None}
     return dataclasses.replace(grasp, joint_names=target, **fields)
+
+
+def _orthonormality(rotation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For R (..., 3, 3), in float64: max |R^T R - I| (...) and det R (...)."""
+    r = rotation.double()
+    err = (r.transpose(-1, -2) @ r - torch.eye(3, dtype=r.dtype)).abs().amax(dim=(-1, -2))
+    return err, torch.linalg.det(r)
 
 
 def _text(value: object) -> str:
