@@ -108,3 +108,22 @@ def test_bad_parameters_raise():
         contact_encouragement_loss(hand, obj, threshold=-1.0)
     with pytest.raises(InvalidInputError, match="hand_points"):
         contact_encouragement_loss(hand[0], obj)
+
+
+def test_contact_distance_from_known_closest_points_matches_the_sdf_path():
+    import trimesh as _trimesh
+
+    obj = ObjectModel("box", _trimesh.creation.box((0.06, 0.04, 0.05)))
+    g = torch.Generator().manual_seed(5)
+    x = (torch.rand(4, 3, 3, generator=g, dtype=F64) - 0.5) * 0.12  # inside and outside
+    a = x.clone().requires_grad_(True)
+    ea = contact_distance_energy(obj, a)
+    (ga,) = torch.autograd.grad(ea.sum(), a)
+    closest, _ = obj.closest_points(x)
+    b = x.clone().requires_grad_(True)
+    eb = contact_distance_energy(None, b, closest=closest)
+    (gb,) = torch.autograd.grad(eb.sum(), b)
+    torch.testing.assert_close(eb, ea, atol=1e-12, rtol=0)
+    torch.testing.assert_close(gb, ga, atol=1e-9, rtol=0)
+    with pytest.raises(InvalidInputError, match="closest"):
+        contact_distance_energy(None, b, closest=closest[:, :2])

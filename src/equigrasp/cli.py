@@ -96,6 +96,25 @@ def _import(args: argparse.Namespace) -> int:
     return run_import_command(args.format, args.path, args.out)
 
 
+def _synth(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from equigrasp.data.synthesis.config import synthesis_preset
+    from equigrasp.data.synthesis.runner import run_synthesis
+
+    config = synthesis_preset(args.preset)
+    changes = {k: v for k, v in (("batch_size", args.batch_size), ("iterations", args.iterations)) if v is not None}
+    config = dataclasses.replace(config, **changes)
+    command = "equigrasp synth " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "equigrasp synth"
+    index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
+                          workers=args.workers, ray_address=args.ray_address,
+                          info={"command": command, "preset": args.preset})
+    objects = index["objects"].values()
+    grasps, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
+    print(f"{len(index['objects'])} objects, {passed}/{grasps} candidates passed the judge -> {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from equigrasp import __version__
 
@@ -138,6 +157,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", help="a source file or a folder of them")
     p.add_argument("--out", required=True, help="output folder (one grasp file per object)")
     p.set_defaults(run=_import)
+
+    p = sub.add_parser("synth", help="synthesise and judge grasps, one dataset shard per object")
+    p.add_argument("--hand", required=True, help="hand name (see `equigrasp hands`)")
+    p.add_argument("--objects", required=True,
+                   help="comma-separated object ids, set names (all of a set) or SET:N (N of a set)")
+    p.add_argument("--out", required=True, help="dataset folder; a rerun skips the objects already done")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: all CPUs)")
+    p.add_argument("--ray-address", default=None,
+                   help="run as Ray tasks: 'local' or a cluster address (equigrasp[distributed])")
+    p.add_argument("--preset", default="fast", help="synthesis schedule: fast (default), dexgraspnet")
+    p.add_argument("--batch-size", type=int, default=None, help="candidates per object (preset's)")
+    p.add_argument("--iterations", type=int, default=None, help="annealing steps (preset's)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
+    p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
+    p.set_defaults(run=_synth)
 
     p = sub.add_parser("demo", help="load the default hand and object and draw them")
     p.add_argument("--hand", default="shadow", help="hand name (see `equigrasp hands`)")

@@ -202,15 +202,22 @@ class Grasp:
 
         path = Path(path)
         with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["hand"] = self.hand
-            f.attrs["joint_names"] = np.array(self.joint_names, dtype=h5py.string_dtype())
-            f.attrs["units"] = UNITS
-            if self.object_id is not None:
-                f.attrs["object_id"] = self.object_id
-            for name, value in self._tensors().items():
-                f.create_dataset(name, data=value.detach().cpu().numpy().astype(np.float32))
+            self.write_to(f)
         return path
+
+    def write_to(self, f) -> None:
+        """Write the grasp attributes and datasets into the root of an open, writable h5py.File
+        (for files that hold more than the grasps, e.g. dataset shards)."""
+        import h5py
+
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["hand"] = self.hand
+        f.attrs["joint_names"] = np.array(self.joint_names, dtype=h5py.string_dtype())
+        f.attrs["units"] = UNITS
+        if self.object_id is not None:
+            f.attrs["object_id"] = self.object_id
+        for name, value in self._tensors().items():
+            f.create_dataset(name, data=value.detach().cpu().numpy().astype(np.float32))
 
     @staticmethod
     def load(path: str | os.PathLike, *, validate: bool = True) -> Grasp:

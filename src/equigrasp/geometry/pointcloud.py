@@ -153,3 +153,21 @@ def estimate_normals(
                    for p, n, i, d in zip(pts.cpu(), normals.cpu(), idx.cpu(), dist.cpu())]
             normals = torch.as_tensor(np.stack(out), dtype=pts.dtype, device=pts.device)
     return normals[0] if unbatched else normals
+
+
+def patch_indices(points: np.ndarray, size: int) -> list[np.ndarray]:
+    """Split points (n, 3) into patches of at most ``size`` nearby points: median cuts along the
+    longest extent, recursively. Returns the index array of each patch (together: 0..n-1 once)."""
+    if size < 1:
+        raise InvalidInputError(f"patch size must be >= 1, got {size}")
+    points = np.asarray(points, dtype=np.float64)
+
+    def split(index: np.ndarray) -> list[np.ndarray]:
+        if len(index) <= size:
+            return [index]
+        p = points[index]
+        order = index[np.argsort(p[:, int(np.ptp(p, axis=0).argmax())], kind="stable")]
+        half = len(order) // 2
+        return split(order[:half]) + split(order[half:])
+
+    return split(np.arange(len(points)))

@@ -11,6 +11,7 @@ import torch
 from equigrasp.errors import InvalidInputError
 from equigrasp.geometry.primitives import primitive_sdf
 from equigrasp.hands.collision import KINDS, Primitive, bounding_radius
+from equigrasp.hands.patches import PointPatches
 from equigrasp.hands.points import transform_chunks
 
 _CHUNK = 1 << 20  # (grasp, point, primitive) triples per block of the no-grad search
@@ -103,7 +104,8 @@ class HandPose:
             out[:, g.index] = self.links[:, g.link] @ g.T_link_primitive
         return out
 
-    def signed_distance(self, points_object: torch.Tensor, max_distance: float | None = None) -> torch.Tensor:
+    def signed_distance(self, points_object: torch.Tensor, max_distance: float | None = None, *,
+                        patches: PointPatches | None = None) -> torch.Tensor:
         """(B, N) signed distance (m, negative inside) of points (B, N, 3) to the union of primitives.
 
         Args:
@@ -112,6 +114,9 @@ class HandPose:
                 it, ``max_distance`` elsewhere (no gradient there); (point, primitive) pairs
                 whose bounding-ball bound already reaches it are skipped, so small values
                 (penetration terms: 0 or a few mm) are much cheaper.
+            patches: when every grasp queries the same cloud, its :class:`PointPatches`
+                (``points_object[b]`` must equal ``patches.points`` for every b); far pairs are
+                then skipped a patch at a time (same values, several times faster).
 
         The minimum and its primitive are found without autograd; if a gradient is needed, the
         nearest primitive of each point is evaluated again with autograd, so gradients (to the
@@ -121,9 +126,14 @@ class HandPose:
         _check_points(points_object, self.links)
         if max_distance is not None and not math.isfinite(max_distance):
             raise InvalidInputError(f"max_distance must be a finite number of metres or None, got {max_distance}")
+        if patches is not None and (max_distance is None or points_object.shape[1] != len(patches)):
+            raise InvalidInputError(f"patches need a max_distance and the patches' own {len(patches)} points; "
+                                    f"got max_distance={max_distance}, {points_object.shape[1]} points")
         T = self.primitive_poses()  # (B, G, 4, 4), with autograd if the links carry it
         with torch.no_grad():
-            if max_distance is None:
+            if patches is not None:
+                values, nearest = _nearest_patches(self.buffers.primitives, T.detach(), patches, float(max_distance))
+            elif max_distance is None:
                 values, nearest = _nearest_dense(self.buffers.primitives, T.detach(), points_object.detach())
             else:
                 values, nearest = _nearest_culled(self.buffers.primitives, T.detach(), points_object.detach(),
@@ -260,6 +270,46 @@ def _nearest_culled(groups, T: torch.Tensor, points: torch.Tensor, max_distance:
             best.scatter_reduce_(0, flat, value, reduce="amin")
             won = value <= best.index_select(0, flat)
             nearest[flat[won]] = g.index[kk[won]]
+    nearest = torch.where(best < max_distance, nearest, -1)
+    return best.view(b, n), nearest.view(b, n)
+
+
+def _nearest_patches(groups, T: torch.Tensor, patches: PointPatches, max_distance: float
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Like :func:`_nearest_culled` for one cloud shared by all B grasps: (patch, primitive) pairs
+    whose balls are farther apart than ``max_distance`` are skipped whole (a point within
+    ``max_distance`` of a primitive lies within ``patch radius + primitive radius +
+    max_distance`` of the patch centre to primitive origin distance)."""
+    b, n = T.shape[0], len(patches)
+    best = T.new_full((b * n,), max_distance)
+    nearest = torch.full((b * n,), -1, dtype=torch.long, device=T.device)
+    patch_points = patches.patch_points.to(T.dtype)  # (C, P, 3)
+    center = patches.center.to(T.dtype)
+    center2 = center.square().sum(-1)[None, :, None]  # (1, C, 1)
+    for g in groups:
+        G = len(g.index)
+        R, c = T[:, g.index, :3, :3], T[:, g.index, :3, 3]  # (B, G, 3, 3), (B, G, 3)
+        reach = patches.radius[:, None] + (g.radius + max_distance + _CULL_SLACK)[None]  # (C, G)
+        # |centre - c|^2 = |centre|^2 + |c|^2 - 2 centre.c, as one batched matmul: (B, C, G)
+        gap2 = torch.baddbmm(center2 + c.square().sum(-1)[:, None], center[None].expand(b, -1, -1),
+                             c.transpose(1, 2), alpha=-2.0)
+        bb, cc, kk = torch.nonzero(gap2 < reach.square()[None], as_tuple=True)
+        if bb.numel() == 0:
+            continue
+        member = patches.member.index_select(0, cc)  # (K, P)
+        pair = bb * G + kk
+        t = c.reshape(-1, 3).index_select(0, pair)[:, None]  # (K, 1, 3)
+        Rk = R.reshape(-1, 3, 3).index_select(0, pair)  # (K, 3, 3)
+        local = torch.bmm(patch_points.index_select(0, cc) - t, Rk)  # R^T (p - t) as rows: (K, P, 3)
+        x, y, z = local.permute(2, 0, 1).contiguous()
+        size = g.size.index_select(0, kk)[:, None]  # (K, 1, 3)
+        value = lean_sdf(g.kind, x, y, z, (size[..., 0], size[..., 1], size[..., 2]))
+        value = value.masked_fill(~patches.valid.index_select(0, cc), float("inf"))
+        flat = (bb[:, None] * n + member).reshape(-1)
+        value = value.reshape(-1)
+        best.scatter_reduce_(0, flat, value, reduce="amin")
+        won = value <= best.index_select(0, flat)
+        nearest[flat[won]] = g.index[kk[:, None].expand_as(member).reshape(-1)[won]]
     nearest = torch.where(best < max_distance, nearest, -1)
     return best.view(b, n), nearest.view(b, n)
 

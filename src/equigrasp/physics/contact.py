@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.geometry.so3 import safe_norm
 from equigrasp.physics._checks import batched_points, positive
 from equigrasp.physics.penetration import (
     SignedDistanceObject,
@@ -40,9 +41,22 @@ def contact_distance(obj: SignedDistanceObject, contact_points: torch.Tensor) ->
     return object_signed_distance(obj, batched_points(contact_points, "contact_points"))
 
 
-def contact_distance_energy(obj: SignedDistanceObject, contact_points: torch.Tensor) -> torch.Tensor:
-    """DexGraspNet ``E_dis = sum_i |sdf_object(x_i)|`` over contact points (B, C, 3): (B,) metres."""
-    return contact_distance(obj, contact_points).abs().sum(dim=-1)
+def contact_distance_energy(obj: SignedDistanceObject | None, contact_points: torch.Tensor, *,
+                            closest: torch.Tensor | None = None) -> torch.Tensor:
+    """DexGraspNet ``E_dis = sum_i |sdf_object(x_i)|`` over contact points (B, C, 3): (B,) metres.
+
+    ``closest`` (B, C, 3): the exact closest surface points of the contacts, if already known
+    (e.g. from ``obj.closest_points``, queried for the normals anyway). Then ``E_dis = sum_i
+    |x_i - c_i|`` with ``c_i`` held fixed: the same value, and the same gradient, since the
+    gradient of the distance to a surface is the unit vector from the closest point (``obj`` may
+    then be None).
+    """
+    if closest is None:
+        return contact_distance(obj, contact_points).abs().sum(dim=-1)
+    points = batched_points(contact_points, "contact_points")
+    if closest.shape != points.shape:
+        raise InvalidInputError(f"closest {tuple(closest.shape)} must match contact_points {tuple(points.shape)}")
+    return safe_norm(points - closest.detach().to(points.dtype), dim=-1).sum(dim=-1)
 
 
 def contact_encouragement_loss(hand_points: torch.Tensor, object_points: torch.Tensor, *,

@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from equigrasp.errors import InvalidInputError
 from equigrasp.geometry.so3 import safe_norm
+from equigrasp.hands.patches import PointPatches
 from equigrasp.hands.pose import HandPose
 from equigrasp.physics._checks import batched_points, cloud_for_batch, same_shape
 
@@ -43,13 +44,15 @@ def object_signed_distance(obj: SignedDistanceObject, points: torch.Tensor) -> t
     return obj.signed_distance(points.reshape(-1, 3)).reshape(points.shape[:-1])
 
 
-def object_in_hand_depth(pose: HandPose, points_object: torch.Tensor, *,
+def object_in_hand_depth(pose: HandPose, points_object: torch.Tensor | PointPatches, *,
                          max_distance: float | None = 0.0) -> torch.Tensor:
     """Depth of object points inside the hand's collision primitives.
 
     Args:
         pose: a posed hand batch (B grasps), e.g. ``hand.pose(R, t, q)``.
-        points_object: (N, 3) shared or (B, N, 3) object surface points, object frame.
+        points_object: (N, 3) shared or (B, N, 3) object surface points, object frame; or the
+            :class:`~equigrasp.hands.patches.PointPatches` of a shared cloud (same values,
+            faster: build it once per object).
         max_distance: forwarded to :meth:`HandPose.signed_distance` (distances above it are
             clamped, which lets it skip far primitive/point pairs); only negative distances
             matter here, so the default 0 loses nothing. None: dense evaluation.
@@ -57,15 +60,20 @@ def object_in_hand_depth(pose: HandPose, points_object: torch.Tensor, *,
     Returns:
         (B, N) ``relu(-d_hand(o))`` in metres; differentiable in the pose and the points.
     """
-    pts = cloud_for_batch(points_object, pose.links.shape[0], "points_object")
+    batch = pose.links.shape[0]
+    if isinstance(points_object, PointPatches):
+        pts = cloud_for_batch(points_object.points.to(pose.links.dtype), batch, "points_object")
+        return torch.relu(-pose.signed_distance(pts, max_distance=max_distance, patches=points_object))
+    pts = cloud_for_batch(points_object, batch, "points_object")
     return torch.relu(-pose.signed_distance(pts, max_distance=max_distance))
 
 
-def object_in_hand_energy(pose: HandPose, points_object: torch.Tensor) -> torch.Tensor:
+def object_in_hand_energy(pose: HandPose, points_object: torch.Tensor | PointPatches) -> torch.Tensor:
     """DexGraspNet ``E_pen``: sum over object points of their depth inside the hand.
 
     ``E_pen = sum_j relu(-d_hand(o_j))`` (DexGraspNet sums the positive-inside hand SDF at
-    2000 FPS object points). ``points_object`` (N, 3) or (B, N, 3), object frame -> (B,) metres.
+    2000 FPS object points). ``points_object`` (N, 3), (B, N, 3) or PointPatches, object frame
+    -> (B,) metres.
     """
     return object_in_hand_depth(pose, points_object).sum(dim=-1)
 

@@ -28,7 +28,7 @@ import torch
 import trimesh
 
 from equigrasp.errors import InvalidInputError
-from equigrasp.geometry.pointcloud import farthest_point_sampling
+from equigrasp.geometry.pointcloud import farthest_point_sampling, patch_indices
 from equigrasp.geometry.primitives import primitive_sdf
 from equigrasp.hands.collision import primitive_mesh
 from equigrasp.hands.model import HandModel
@@ -119,11 +119,7 @@ class SelfCollisionPoints:
 
 def split_patches(points: np.ndarray, size: int) -> list[np.ndarray]:
     """Split points (n, 3) by median cuts along the longest extent into patches of <= ``size``."""
-    if len(points) <= size:
-        return [points]
-    order = np.argsort(points[:, int(np.ptp(points, axis=0).argmax())], kind="stable")
-    half = len(points) // 2
-    return split_patches(points[order[:half]], size) + split_patches(points[order[half:]], size)
+    return [points[index] for index in patch_indices(points, size)]
 
 
 def bounding_radius(kind: str, size: np.ndarray) -> float:

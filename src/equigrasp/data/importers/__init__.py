@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from equigrasp.data.importers.acronym import import_acronym
 from equigrasp.data.importers.dexgraspanything import import_dexgraspanything
 from equigrasp.data.importers.dexgraspnet import import_dexgraspnet
 from equigrasp.data.importers.multidex import import_multidex
+from equigrasp.data.shards import shard_stem as shard_name
 from equigrasp.errors import UnknownNameError
 from equigrasp.grasp import Grasp
 
@@ -38,11 +38,6 @@ def import_grasps(format: str, path: str | os.PathLike, **kw) -> dict[str, Grasp
     if format not in IMPORT_FORMATS:
         raise UnknownNameError(f"unknown grasp format {format!r}; formats: {', '.join(IMPORT_FORMATS)}")
     return IMPORT_FORMATS[format](path, **kw)
-
-
-def shard_name(object_name: str) -> str:
-    """A file name for an object key: characters outside [A-Za-z0-9._-] become '_'."""
-    return re.sub(r"[^A-Za-z0-9._-]", "_", object_name).lstrip(".") or "object"
 
 
 def run_import_command(format: str, path: str | os.PathLike, out_dir: str | os.PathLike,

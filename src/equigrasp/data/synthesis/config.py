@@ -113,3 +113,24 @@ class SynthesisConfig:
     def rotation_dim(self) -> int:
         """Number of optimised rotation coordinates (6 for ``rot6d``, 3 for ``axis_angle``)."""
         return 6 if self.rotation == "rot6d" else 3
+
+
+# Named configs. "dexgraspnet" is DexGraspNet's own schedule (the dataclass defaults). "fast" is
+# what `equigrasp synth` uses: the same weights and annealing curve, compressed 4x in steps
+# (the temperature and step size fall per step 4x faster), DexGraspNet's keypoint E_spen, 128
+# grasps per object; measured in BENCHMARKS.md ("Synthesis") to give the same judge pass rate
+# per candidate at a fraction of the time.
+SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
+    "dexgraspnet": SynthesisConfig(),
+    "fast": SynthesisConfig(batch_size=128, iterations=1500, annealing_period=15, step_size_period=25,
+                            self_penetration="keypoint"),
+}
+
+
+def synthesis_preset(name: str) -> SynthesisConfig:
+    """The named config of :data:`SYNTHESIS_PRESETS`."""
+    from equigrasp.errors import UnknownNameError
+
+    if name not in SYNTHESIS_PRESETS:
+        raise UnknownNameError(f"unknown synthesis preset {name!r}; presets: {', '.join(SYNTHESIS_PRESETS)}")
+    return SYNTHESIS_PRESETS[name]

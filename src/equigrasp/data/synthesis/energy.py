@@ -7,6 +7,7 @@ fc         ``E_fc`` :func:`~equigrasp.physics.force_closure_energy` of the 4 cho
            object's outward unit normals at their closest surface points, torque about the
            object's centroid (DexGraspNet: the origin of its centred meshes)
 dis        ``E_dis`` :func:`~equigrasp.physics.contact_distance_energy`: sum of |object SDF| at them
+           (from the closest points already found for the normals: same value and gradient)
 pen        ``E_pen`` :func:`~equigrasp.physics.object_in_hand_energy` at the FPS object points
 spen       ``E_spen`` :func:`~equigrasp.physics.self_penetration_energy` (primitive form) or
            :func:`~equigrasp.physics.keypoint_self_penetration` (DexGraspNet's keypoint hinge)
@@ -28,6 +29,7 @@ from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.errors import InvalidInputError
 from equigrasp.geometry.pointcloud import farthest_point_sampling
 from equigrasp.hands.model import HandModel
+from equigrasp.hands.patches import PointPatches
 from equigrasp.hands.pose import HandPose
 from equigrasp.objects.model import ObjectModel
 from equigrasp.physics import (
@@ -51,6 +53,8 @@ class SynthesisProblem:
     Attributes:
         hand, obj, config.
         object_points: (N, 3) FPS surface points of the object, object frame (``E_pen``).
+        object_patches: the same points as :class:`~equigrasp.hands.patches.PointPatches`
+            (what ``E_pen`` queries: same values as the points, faster).
         centre: (3,) torque reference for ``E_fc`` (the mesh centroid), object frame.
         self_samples: primitive samples for ``E_spen`` (``self_penetration="primitive"``), else None.
         keypoint_links: (L',) links whose origins are keypoints (``"keypoint"``), else None.
@@ -60,6 +64,7 @@ class SynthesisProblem:
     obj: ObjectModel
     config: SynthesisConfig
     object_points: torch.Tensor
+    object_patches: PointPatches
     centre: torch.Tensor
     self_samples: SelfCollisionPoints | None
     keypoint_links: torch.Tensor | None
@@ -77,7 +82,7 @@ class SynthesisProblem:
             samples = SelfCollisionPoints.for_hand(hand)
         else:
             links = torch.unique(hand.contact_link_index)
-        return cls(hand, obj, config, points, centre, samples, links)
+        return cls(hand, obj, config, points, PointPatches.build(points), centre, samples, links)
 
 
 def chosen_contacts(pose: HandPose, contact_index: torch.Tensor) -> torch.Tensor:
@@ -109,13 +114,13 @@ def energy_terms(problem: SynthesisProblem, pose: HandPose, joints: torch.Tensor
     clock = _Clock(timings)
     with clock("contacts"):
         contacts = chosen_contacts(pose, contact_index)
-        _, normals = problem.obj.closest_points(contacts.detach())
+        closest, normals = problem.obj.closest_points(contacts.detach())
     with clock("fc"):
         fc = force_closure_energy(contacts, normals.to(contacts.dtype), problem.centre.to(contacts.dtype))
     with clock("dis"):
-        dis = contact_distance_energy(problem.obj, contacts)
+        dis = contact_distance_energy(problem.obj, contacts, closest=closest)
     with clock("pen"):
-        pen = object_in_hand_energy(pose, problem.object_points.to(contacts.dtype))
+        pen = object_in_hand_energy(pose, problem.object_patches)
     with clock("spen"):
         spen = self_penetration_term(problem, pose)
     with clock("joints"):

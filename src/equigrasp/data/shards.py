@@ -1,0 +1,185 @@
+"""A grasp dataset on disk: one shard per object and an index.
+
+Layout of a dataset folder::
+
+    DIR/index.json          what the dataset holds (written atomically, rebuilt from the shards)
+    DIR/shards/<stem>.h5    one object's grasps, passing and failing, with labels and metrics
+
+A shard is a grasp file (``docs/grasp-format.md``; :meth:`Grasp.load` reads it and ignores the
+rest) with two more groups:
+
+* ``labels/success`` (B,) uint8, 1 where the grasp passed the judge; ``labels/reason`` (B,)
+  strings, the judge's reason (``passed``, ``penetration``, ``push``, ...).
+* ``metrics/<name>`` (B,) or (B, 6) float32: per-grasp figures (energy terms, penetration, Q1,
+  per-direction shake displacement ...). Names are free; :data:`SHAKE_METRICS` are per direction.
+
+and root attributes ``object_id`` (always) and ``attrs_json`` (a JSON object: how the shard was
+made). A shard is written atomically, so one that exists is complete: a run that is killed and
+restarted skips the shards it finds (:func:`finished_objects`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from equigrasp._io import atomic_path, atomic_write
+from equigrasp.errors import InvalidInputError, require
+from equigrasp.grasp import Grasp
+
+INDEX_FORMAT = "equigrasp-dataset"
+INDEX_VERSION = 1
+SHAKE_METRICS = ("shake_displacement", "shake_rotation", "shake_passed")
+
+
+@dataclass(frozen=True)
+class Shard:
+    """One object's grasps with their judge labels.
+
+    Attributes:
+        grasp: B grasps (object frame), ``grasp.object_id`` set.
+        success: (B,) bool, passed the judge. reason: B strings.
+        metrics: name -> (B,) or (B, 6) float32 array.
+        attrs: how it was made (JSON-ready dict).
+    """
+
+    grasp: Grasp
+    success: np.ndarray
+    reason: tuple[str, ...]
+    metrics: dict[str, np.ndarray] = field(default_factory=dict)
+    attrs: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        b = len(self.grasp)
+        require(self.grasp.object_id is not None, "Shard.grasp needs an object_id")
+        require(np.shape(self.success) == (b,), f"Shard.success must be ({b},), got {np.shape(self.success)}")
+        require(len(self.reason) == b, f"Shard.reason must hold {b} strings, got {len(self.reason)}")
+        for name, value in self.metrics.items():
+            require(np.shape(value)[:1] == (b,), f"Shard metric {name!r} must have {b} rows, got {np.shape(value)}")
+
+    @property
+    def object_id(self) -> str:
+        return self.grasp.object_id
+
+    def passed(self) -> Grasp:
+        """The grasps that passed the judge."""
+        return self.grasp[np.flatnonzero(self.success).tolist()]
+
+
+def shard_stem(object_id: str) -> str:
+    """File stem of an object id: characters outside [A-Za-z0-9._-] become '_' (``household/mug`` ->
+    ``household_mug``)."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", object_id).lstrip(".") or "object"
+
+
+def shard_path(root: str | os.PathLike, object_id: str) -> Path:
+    """``root/shards/<stem>.h5`` for ``object_id``."""
+    return Path(root) / "shards" / f"{shard_stem(object_id)}.h5"
+
+
+def write_shard(path: str | os.PathLike, shard: Shard) -> Path:
+    """Write ``shard`` atomically to ``path``."""
+    import h5py
+
+    path = Path(path)
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        shard.grasp.write_to(f)
+        f.attrs["attrs_json"] = json.dumps(shard.attrs, sort_keys=True)
+        labels = f.create_group("labels")
+        labels.create_dataset("success", data=np.asarray(shard.success, dtype=np.uint8))
+        labels.create_dataset("reason", data=np.array(shard.reason, dtype=h5py.string_dtype()))
+        metrics = f.create_group("metrics")
+        for name, value in shard.metrics.items():
+            metrics.create_dataset(name, data=np.asarray(value, dtype=np.float32))
+    return path
+
+
+def read_shard(path: str | os.PathLike, *, validate: bool = True) -> Shard:
+    """Read a shard written by :func:`write_shard` (the grasps through :meth:`Grasp.load`)."""
+    import h5py
+
+    path = Path(path)
+    grasp = Grasp.load(path, validate=validate)
+    with h5py.File(path, "r") as f:
+        require("labels" in f and "success" in f["labels"] and "reason" in f["labels"],
+                f"{path} is a grasp file but not a dataset shard (no labels/success, labels/reason); "
+                "write shards with equigrasp.data.shards.write_shard")
+        success = np.asarray(f["labels/success"]).astype(bool)
+        reason = tuple(r.decode() if isinstance(r, bytes) else str(r) for r in f["labels/reason"][()])
+        metrics = {n: np.asarray(v, dtype=np.float32) for n, v in f["metrics"].items()} if "metrics" in f else {}
+        try:
+            attrs = json.loads(f.attrs.get("attrs_json", "{}"))
+        except json.JSONDecodeError as exc:
+            raise InvalidInputError(f"{path}: attrs_json is not valid JSON ({exc})") from None
+    try:
+        return Shard(grasp, success, reason, metrics, attrs)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"{path}: {exc}") from None
+
+
+def finished_objects(root: str | os.PathLike) -> dict[str, Path]:
+    """{object_id: shard path} of the shards under ``root/shards`` (only complete files exist)."""
+    import h5py
+
+    out = {}
+    for path in sorted((Path(root) / "shards").glob("*.h5")):
+        try:
+            with h5py.File(path, "r") as f:
+                object_id = f.attrs.get("object_id")
+        except OSError:
+            continue  # not an HDF5 file: never a shard of ours (those are renamed into place whole)
+        if object_id is not None:
+            out[object_id.decode() if isinstance(object_id, bytes) else str(object_id)] = path
+    return out
+
+
+def shard_summary(shard: Shard) -> dict:
+    """The index entry of a shard: counts and mean figures (JSON-ready)."""
+    entry = {"grasps": len(shard.grasp), "passed": int(shard.success.sum()),
+             "hand": shard.grasp.hand}
+    for name in ("penetration", "q1"):
+        if name in shard.metrics and shard.success.any():
+            entry[f"{name}_passed_mean"] = float(np.mean(shard.metrics[name][shard.success]))
+    if "seconds" in shard.attrs:
+        entry["seconds"] = shard.attrs["seconds"]
+    return entry
+
+
+def write_index(root: str | os.PathLike, info: dict | None = None) -> dict:
+    """Rebuild ``root/index.json`` from the shards found under ``root/shards``; returns it.
+
+    ``info`` (JSON-ready) is stored under ``"info"`` (e.g. the command and config that built it);
+    without it the old index's info is kept."""
+    root = Path(root)
+    old = load_index(root) if (root / "index.json").exists() else {}
+    objects = {}
+    for object_id, path in finished_objects(root).items():
+        entry = shard_summary(read_shard(path, validate=False))
+        objects[object_id] = {"file": str(path.relative_to(root))} | entry
+    index = {"format": INDEX_FORMAT, "version": INDEX_VERSION,
+             "info": info if info is not None else old.get("info", {}), "objects": objects}
+    with atomic_write(root / "index.json", "w") as f:
+        json.dump(index, f, indent=1, sort_keys=True)
+    return index
+
+
+def load_index(root: str | os.PathLike) -> dict:
+    """Read ``root/index.json`` (clear errors for a missing or foreign file)."""
+    path = Path(root) / "index.json"
+    if not path.is_file():
+        raise InvalidInputError(f"{path} not found: {root} is not an equigrasp dataset folder "
+                                "(build one with `equigrasp synth` or `equigrasp import`)")
+    try:
+        index = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(f"{path} is not valid JSON ({exc})") from None
+    require(isinstance(index, dict) and index.get("format") == INDEX_FORMAT,
+            f"{path} is not an equigrasp dataset index (format {INDEX_FORMAT!r})")
+    require(int(index.get("version", 0)) <= INDEX_VERSION,
+            f"{path}: index version {index.get('version')} is newer than this equigrasp reads; upgrade")
+    return index

@@ -1,0 +1,100 @@
+"""One object's dexterous dataset shard: synthesise candidates, judge every one, keep all, labelled.
+
+:func:`dexterous_shard` runs :func:`~equigrasp.data.synthesis.optimise.synthesise` on one object,
+clips the joints into the hand's limits and rounds the grasps to float32 (so the judge sees
+exactly what the shard stores), shake-tests every candidate with the shared judge, and returns a
+:class:`~equigrasp.data.shards.Shard` with
+
+* labels: ``success`` (passed the judge) and the judge's ``reason`` per grasp;
+* metrics (B,): ``energy`` (weighted total), ``energy_<term>`` for each named term,
+  ``penetration`` (deepest hand-in-object depth from the exact object SDF, m, the metric of
+  :mod:`equigrasp.eval`), ``q1`` (Ferrari-Canny of the hand's contacts, as the evaluation
+  computes it), ``closing_displacement``; and (B, 6), in ``DIRECTIONS`` order,
+  ``shake_displacement`` (m), ``shake_rotation`` (rad), ``shake_passed`` (0/1);
+* the grasps' ``contacts`` and ``normals``: the chosen contact candidates projected onto the
+  object, with the outward surface normal there.
+
+The seed of an object's run is derived from ``seed`` and the object id (stable across runs and
+machines), so shards do not depend on which worker ran them or in what order.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from dataclasses import asdict
+
+import numpy as np
+import torch
+
+from equigrasp.data.shards import Shard
+from equigrasp.data.synthesis.config import SynthesisConfig
+from equigrasp.data.synthesis.energy import (
+    TERM_NAMES,
+    SynthesisProblem,
+    chosen_contacts,
+)
+from equigrasp.data.synthesis.optimise import synthesise
+from equigrasp.eval.contact import penetration_depth
+from equigrasp.eval.forces import hand_q1
+from equigrasp.grasp import Grasp
+from equigrasp.hands import get_hand
+from equigrasp.objects import load_object
+from equigrasp.sim import get_preset, judge_grasps
+
+
+def object_seed(seed: int, object_id: str) -> int:
+    """Seed of one object's run: stable in ``seed`` and ``object_id`` (crc32, not Python's hash)."""
+    return (int(seed) * 1_000_003 + zlib.crc32(object_id.encode())) % (2**63)
+
+
+def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | None = None, *,
+                    seed: int = 0, judge: str = "default", obj=None, hand=None) -> Shard:
+    """Synthesise ``config.batch_size`` grasps of ``hand_name`` on ``object_id`` and judge them all.
+
+    Args:
+        hand_name: a registered dexterous hand; object_id: a built-in object id (or the id to
+            record for ``obj``).
+        config: synthesis weights and schedule (None: :class:`SynthesisConfig` defaults).
+        seed: base seed (see :func:`object_seed`).
+        judge: shake-test preset (``docs/evaluation.md``).
+        obj, hand: prebuilt models (else loaded from the ids).
+    """
+    config = SynthesisConfig() if config is None else config
+    hand = get_hand(hand_name) if hand is None else hand
+    obj = load_object(object_id) if obj is None else obj
+    generator = torch.Generator().manual_seed(object_seed(seed, object_id))
+    start = time.perf_counter()
+    problem = SynthesisProblem.build(hand, obj, config, generator)
+    result = synthesise(hand, obj, config, generator=generator, problem=problem)
+    synth_seconds = time.perf_counter() - start
+
+    limits = hand.joint_limits.to(result.joints.dtype)
+    joints = torch.minimum(torch.maximum(result.joints, limits[:, 0]), limits[:, 1])
+    pose = hand.pose(result.rotation, result.translation, joints)
+    contacts = chosen_contacts(pose, result.contact_index).detach()
+    on_surface, normals = obj.closest_points(contacts)
+    grasp = Grasp(hand_name, result.rotation.float(), result.translation.float(), joints.float(),
+                  tuple(hand.joint_names), contacts=on_surface.float(), normals=normals.float(),
+                  object_id=object_id)
+
+    start = time.perf_counter()
+    verdicts = judge_grasps(grasp, obj, judge, hand=hand, backend="serial")
+    judge_seconds = time.perf_counter() - start
+    preset = get_preset(judge)
+    metrics = {
+        "energy": result.energy.numpy(),
+        **{f"energy_{n}": result.terms[n].numpy() for n in TERM_NAMES},
+        "penetration": penetration_depth(hand, obj, grasp).numpy(),
+        "q1": hand_q1(hand, obj, grasp, friction=preset.friction[0]),
+        "closing_displacement": np.array([v.closing_displacement for v in verdicts]),
+        "shake_displacement": np.stack([v.displacements for v in verdicts]),
+        "shake_rotation": np.stack([v.rotations for v in verdicts]),
+        "shake_passed": np.stack([v.passed for v in verdicts]).astype(np.float32),
+    }
+    attrs = {"method": "dexgraspnet-annealing", "hand": hand_name, "seed": int(seed),
+             "object_seed": object_seed(seed, object_id), "judge": judge,
+             "synthesis": asdict(config), "synth_seconds": synth_seconds,
+             "judge_seconds": judge_seconds, "seconds": synth_seconds + judge_seconds}
+    return Shard(grasp, np.array([v.success for v in verdicts]), tuple(v.reason for v in verdicts),
+                 metrics, attrs)

@@ -1,0 +1,81 @@
+"""Dataset shards and the index: round trips, completeness on disk, clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from equigrasp.data.shards import (
+    Shard,
+    finished_objects,
+    load_index,
+    read_shard,
+    shard_path,
+    shard_stem,
+    write_index,
+    write_shard,
+)
+from equigrasp.errors import InvalidInputError
+from equigrasp.grasp import Grasp
+from equigrasp.hands import get_hand
+
+
+def make_shard(object_id="primitives/sphere_r040", b=5, seed=0) -> Shard:
+    hand = get_hand("shadow")
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = hand.joint_limits.unbind(-1)
+    q = lo + (hi - lo) * torch.rand(b, hand.dof, generator=g)
+    from equigrasp.geometry.so3 import random_rotation
+
+    grasp = Grasp("shadow", random_rotation(b, generator=g), torch.randn(b, 3, generator=g) * 0.1, q,
+                  hand.joint_names, object_id=object_id)
+    success = np.arange(b) % 2 == 0
+    reason = tuple("passed" if s else "push" for s in success)
+    metrics = {"penetration": np.linspace(0, 0.004, b), "shake_displacement": np.ones((b, 6)) * 0.01}
+    return Shard(grasp, success, reason, metrics, {"seed": seed, "seconds": 1.5})
+
+
+def test_shard_round_trip_and_grasp_file_compatibility(tmp_path):
+    shard = make_shard()
+    path = write_shard(shard_path(tmp_path, shard.object_id), shard)
+    assert path.name == "primitives_sphere_r040.h5"
+    back = read_shard(path)
+    assert back.object_id == shard.object_id and back.reason == shard.reason
+    np.testing.assert_array_equal(back.success, shard.success)
+    torch.testing.assert_close(back.grasp.joints, shard.grasp.joints)
+    np.testing.assert_allclose(back.metrics["shake_displacement"], 0.01, atol=1e-7)
+    assert back.attrs == {"seed": 0, "seconds": 1.5}
+    assert len(back.passed()) == 3
+    assert len(Grasp.load(path)) == 5  # a shard is a grasp file
+
+
+def test_index_is_rebuilt_from_complete_shards_only(tmp_path):
+    for i, name in enumerate(["primitives/sphere_r040", "household/mug"]):
+        write_shard(shard_path(tmp_path, name), make_shard(name, seed=i))
+    (tmp_path / "shards" / ".primitives_box.h5.abc.tmp").write_bytes(b"half a file")  # killed writer
+    (tmp_path / "shards" / "garbage.h5").write_bytes(b"not hdf5")
+    assert set(finished_objects(tmp_path)) == {"primitives/sphere_r040", "household/mug"}
+    index = write_index(tmp_path, {"command": "test"})
+    assert index["objects"]["household/mug"]["passed"] == 3
+    assert index["objects"]["household/mug"]["file"] == "shards/household_mug.h5"
+    assert load_index(tmp_path)["info"] == {"command": "test"}
+    write_index(tmp_path)  # keeps the info
+    assert json.loads((tmp_path / "index.json").read_text())["info"] == {"command": "test"}
+
+
+def test_shard_errors(tmp_path):
+    with pytest.raises(InvalidInputError, match="not an equigrasp dataset folder"):
+        load_index(tmp_path)
+    (tmp_path / "index.json").write_text('{"format": "other"}')
+    with pytest.raises(InvalidInputError, match="not an equigrasp dataset index"):
+        load_index(tmp_path)
+    shard = make_shard()
+    shard.grasp.save(tmp_path / "plain.h5")
+    with pytest.raises(InvalidInputError, match="not a dataset shard"):
+        read_shard(tmp_path / "plain.h5")
+    with pytest.raises(InvalidInputError, match="success"):
+        Shard(shard.grasp, shard.success[:2], shard.reason, {}, {})
+    assert shard_stem("../../etc/x") == "_.._etc_x"

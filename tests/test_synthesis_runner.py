@@ -1,0 +1,108 @@
+"""`equigrasp synth`: object selection, one shard per object, resuming, SIGKILL safety, Ray."""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from equigrasp.data.shards import finished_objects, load_index, read_shard, shard_path
+from equigrasp.data.synthesis import SynthesisConfig
+from equigrasp.data.synthesis.runner import run_synthesis, select_objects
+from equigrasp.errors import InvalidInputError, UnknownNameError
+
+TINY = SynthesisConfig(batch_size=4, iterations=5, num_object_points=200, self_penetration="keypoint")
+OBJECTS = ["primitives/sphere_r040", "primitives/box_x060_y060_z060"]
+
+
+def test_select_objects():
+    assert select_objects("primitives/sphere_r040, primitives/sphere_r040,household/mug") == [
+        "primitives/sphere_r040", "household/mug"]
+    assert len(select_objects("primitives")) == 26
+    picked = select_objects("primitives:5")
+    assert len(picked) == 5 and len(set(picked)) == 5 and picked == select_objects("primitives:5")
+    for bad in ("", "nonsense", "primitives:zero"):
+        with pytest.raises(InvalidInputError):
+            select_objects(bad)
+
+
+def test_shards_hold_every_candidate_with_labels_and_metrics(tmp_path):
+    index = run_synthesis("shadow", OBJECTS, tmp_path, config=TINY, workers=1, stream=io.StringIO())
+    assert set(index["objects"]) == set(OBJECTS)
+    shard = read_shard(shard_path(tmp_path, OBJECTS[0]))
+    assert len(shard.grasp) == 4 and shard.grasp.object_id == OBJECTS[0]
+    assert set(shard.reason) <= {"passed", "push", "penetration"}
+    for name in ("energy", "energy_fc", "energy_dis", "energy_pen", "energy_spen", "energy_joints",
+                 "penetration", "q1", "closing_displacement"):
+        assert shard.metrics[name].shape == (4,), name
+    for name in ("shake_displacement", "shake_rotation", "shake_passed"):
+        assert shard.metrics[name].shape == (4, 6), name
+    # a grasp passes exactly when it passes every direction
+    np.testing.assert_array_equal(shard.success, shard.metrics["shake_passed"].all(axis=1))
+    assert shard.grasp.contacts.shape == (4, TINY.num_contacts, 3)
+    assert shard.attrs["synthesis"]["iterations"] == 5
+
+
+def test_rerun_skips_finished_objects_and_is_deterministic(tmp_path):
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "a", config=TINY, workers=1, stream=io.StringIO())
+    path = shard_path(tmp_path / "a", OBJECTS[0])
+    before = path.stat().st_mtime_ns
+    log = io.StringIO()
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "a", config=TINY, workers=1, stream=log)
+    assert path.stat().st_mtime_ns == before and "1 already done, 0 to go" in log.getvalue()
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "b", config=TINY, workers=1, stream=io.StringIO())
+    a, b = read_shard(path), read_shard(shard_path(tmp_path / "b", OBJECTS[0]))
+    np.testing.assert_array_equal(a.grasp.joints.numpy(), b.grasp.joints.numpy())
+
+
+def test_sigkill_loses_nothing_that_had_finished(tmp_path):
+    objects = ["primitives/sphere_r040", "primitives/sphere_r030", "primitives/box_x060_y060_z060",
+               "primitives/cylinder_r030_h120"]
+    cmd = [sys.executable, "-m", "equigrasp.cli", "synth", "--hand", "shadow", "--objects", ",".join(objects),
+           "--out", str(tmp_path), "--workers", "1", "--batch-size", "4", "--iterations", "5"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while not finished_objects(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = finished_objects(tmp_path)
+    assert 1 <= len(done) < len(objects), "the run must be killed after one object and before the last"
+    stamps = {k: p.stat().st_mtime_ns for k, p in done.items()}
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    assert rerun.returncode == 0, rerun.stderr
+    after = finished_objects(tmp_path)
+    assert set(after) == set(objects)
+    assert all(after[k].stat().st_mtime_ns == stamps[k] for k in stamps)  # not redone
+    assert not list((tmp_path / "shards").glob(".*.tmp"))
+    assert set(load_index(tmp_path)["objects"]) == set(objects)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed (equigrasp[distributed])")
+def test_ray_backend_writes_the_same_shards(tmp_path):
+    import ray
+
+    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR")
+    try:
+        run_synthesis("shadow", OBJECTS[:1], tmp_path / "ray", config=TINY, ray_address="local",
+                      stream=io.StringIO())
+    finally:
+        ray.shutdown()
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "pool", config=TINY, workers=1, stream=io.StringIO())
+    a = read_shard(shard_path(tmp_path / "ray", OBJECTS[0]))
+    b = read_shard(shard_path(tmp_path / "pool", OBJECTS[0]))
+    np.testing.assert_array_equal(a.grasp.joints.numpy(), b.grasp.joints.numpy())
+    np.testing.assert_array_equal(a.success, b.success)
+
+
+def test_bad_hand_fails_before_any_work(tmp_path):
+    with pytest.raises(UnknownNameError):
+        run_synthesis("nohand", OBJECTS, tmp_path, config=TINY, workers=1, stream=io.StringIO())
+    assert not (tmp_path / "shards").exists()
