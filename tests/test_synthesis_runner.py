@@ -106,3 +106,16 @@ def test_bad_hand_fails_before_any_work(tmp_path):
     with pytest.raises(UnknownNameError):
         run_synthesis("nohand", OBJECTS, tmp_path, config=TINY, workers=1, stream=io.StringIO())
     assert not (tmp_path / "shards").exists()
+
+
+def test_rounds_accumulate_until_target_or_limit():
+    from equigrasp.data.synthesis.pipeline import dexterous_shard
+
+    shard = dexterous_shard("shadow", OBJECTS[0], TINY, target_passed=10_000, max_rounds=2)
+    assert len(shard.grasp) == 8 and shard.attrs["rounds"] == 2
+    assert shard.metrics["shake_passed"].shape == (8, 6)
+    first = dexterous_shard("shadow", OBJECTS[0], TINY)  # round 0 alone is the same batch
+    np.testing.assert_array_equal(shard.grasp.joints[:4].numpy(), first.grasp.joints.numpy())
+    assert not np.array_equal(shard.grasp.joints[4:].numpy(), first.grasp.joints.numpy())
+    with pytest.raises(InvalidInputError, match="max_rounds"):
+        dexterous_shard("shadow", OBJECTS[0], TINY, max_rounds=0)

@@ -107,7 +107,7 @@ def _synth(args: argparse.Namespace) -> int:
     config = dataclasses.replace(config, **changes)
     command = "equigrasp synth " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "equigrasp synth"
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
-                          workers=args.workers, ray_address=args.ray_address,
+                          target_passed=args.target_passed, max_rounds=args.max_rounds, workers=args.workers, ray_address=args.ray_address,
                           info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     grasps, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
@@ -169,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="fast", help="synthesis schedule: fast (default), dexgraspnet")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per object (preset's)")
     p.add_argument("--iterations", type=int, default=None, help="annealing steps (preset's)")
+    p.add_argument("--target-passed", type=int, default=None,
+                   help="per object, synthesise rounds of --batch-size until this many passed the judge")
+    p.add_argument("--max-rounds", type=int, default=1, help="at most this many rounds per object (1)")
     p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
     p.set_defaults(run=_synth)

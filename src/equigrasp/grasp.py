@@ -205,9 +205,10 @@ class Grasp:
             self.write_to(f)
         return path
 
-    def write_to(self, f) -> None:
+    def write_to(self, f, *, compress: bool = False) -> None:
         """Write the grasp attributes and datasets into the root of an open, writable h5py.File
-        (for files that hold more than the grasps, e.g. dataset shards)."""
+        (for files that hold more than the grasps, e.g. dataset shards); ``compress`` stores the
+        datasets with HDF5's shuffle + gzip filters (any HDF5 reader decodes them)."""
         import h5py
 
         f.attrs["format_version"] = FORMAT_VERSION
@@ -216,8 +217,10 @@ class Grasp:
         f.attrs["units"] = UNITS
         if self.object_id is not None:
             f.attrs["object_id"] = self.object_id
+        filters = {"compression": "gzip", "shuffle": True} if compress else {}
         for name, value in self._tensors().items():
-            f.create_dataset(name, data=value.detach().cpu().numpy().astype(np.float32))
+            data = value.detach().cpu().numpy().astype(np.float32)
+            f.create_dataset(name, data=data, **(filters if data.size else {}))
 
     @staticmethod
     def load(path: str | os.PathLike, *, validate: bool = True) -> Grasp:

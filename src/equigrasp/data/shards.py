@@ -14,7 +14,7 @@ rest) with two more groups:
   per-direction shake displacement ...). Names are free; :data:`SHAKE_METRICS` are per direction.
 
 and root attributes ``object_id`` (always) and ``attrs_json`` (a JSON object: how the shard was
-made). A shard is written atomically, so one that exists is complete: a run that is killed and
+made). Datasets are stored with HDF5's shuffle + gzip filters. A shard is written atomically, so one that exists is complete: a run that is killed and
 restarted skips the shards it finds (:func:`finished_objects`).
 """
 
@@ -88,14 +88,15 @@ def write_shard(path: str | os.PathLike, shard: Shard) -> Path:
 
     path = Path(path)
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-        shard.grasp.write_to(f)
+        shard.grasp.write_to(f, compress=True)
         f.attrs["attrs_json"] = json.dumps(shard.attrs, sort_keys=True)
         labels = f.create_group("labels")
         labels.create_dataset("success", data=np.asarray(shard.success, dtype=np.uint8))
         labels.create_dataset("reason", data=np.array(shard.reason, dtype=h5py.string_dtype()))
         metrics = f.create_group("metrics")
         for name, value in shard.metrics.items():
-            metrics.create_dataset(name, data=np.asarray(value, dtype=np.float32))
+            data = np.asarray(value, dtype=np.float32)
+            metrics.create_dataset(name, data=data, **({"compression": "gzip", "shuffle": True} if data.size else {}))
     return path
 
 

@@ -1,6 +1,7 @@
 """One object's dexterous dataset shard: synthesise candidates, judge every one, keep all, labelled.
 
-:func:`dexterous_shard` runs :func:`~equigrasp.data.synthesis.optimise.synthesise` on one object,
+:func:`dexterous_shard` runs :func:`~equigrasp.data.synthesis.optimise.synthesise` on one object
+(in rounds of ``batch_size`` until enough candidates passed),
 clips the joints into the hand's limits and rounds the grasps to float32 (so the judge sees
 exactly what the shard stores), shake-tests every candidate with the shared judge, and returns a
 :class:`~equigrasp.data.shards.Shard` with
@@ -37,6 +38,7 @@ from equigrasp.data.synthesis.energy import (
 from equigrasp.data.synthesis.optimise import synthesise
 from equigrasp.eval.contact import penetration_depth
 from equigrasp.eval.forces import hand_q1
+from equigrasp.errors import InvalidInputError
 from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object
@@ -49,23 +51,51 @@ def object_seed(seed: int, object_id: str) -> int:
 
 
 def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | None = None, *,
-                    seed: int = 0, judge: str = "default", obj=None, hand=None) -> Shard:
-    """Synthesise ``config.batch_size`` grasps of ``hand_name`` on ``object_id`` and judge them all.
+                    seed: int = 0, judge: str = "default", target_passed: int | None = None,
+                    max_rounds: int = 1, obj=None, hand=None) -> Shard:
+    """Synthesise rounds of ``config.batch_size`` grasps of ``hand_name`` on ``object_id`` and
+    judge them all, until ``target_passed`` grasps have passed or ``max_rounds`` rounds are done.
 
     Args:
         hand_name: a registered dexterous hand; object_id: a built-in object id (or the id to
             record for ``obj``).
         config: synthesis weights and schedule (None: :class:`SynthesisConfig` defaults).
-        seed: base seed (see :func:`object_seed`).
+        seed: base seed (see :func:`object_seed`; round r uses ``object_seed(seed, id) + r``).
         judge: shake-test preset (``docs/evaluation.md``).
+        target_passed: stop once this many candidates passed (None: run ``max_rounds``).
+        max_rounds: at most this many rounds.
         obj, hand: prebuilt models (else loaded from the ids).
     """
     config = SynthesisConfig() if config is None else config
+    if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
+        raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1 or None, got {max_rounds}, "
+                                f"{target_passed}")
     hand = get_hand(hand_name) if hand is None else hand
     obj = load_object(object_id) if obj is None else obj
-    generator = torch.Generator().manual_seed(object_seed(seed, object_id))
-    start = time.perf_counter()
+    base = object_seed(seed, object_id)
+    generator = torch.Generator().manual_seed(base)
     problem = SynthesisProblem.build(hand, obj, config, generator)
+    rounds: list[Shard] = []
+    while len(rounds) < max_rounds:
+        generator = torch.Generator().manual_seed(base + len(rounds))
+        rounds.append(_round(hand_name, hand, obj, object_id, problem, generator, judge))
+        if target_passed is not None and sum(int(r.success.sum()) for r in rounds) >= target_passed:
+            break
+    attrs = {"method": "dexgraspnet-annealing", "hand": hand_name, "seed": int(seed), "object_seed": base,
+             "judge": judge, "synthesis": asdict(config), "rounds": len(rounds),
+             "target_passed": target_passed, "max_rounds": int(max_rounds)}
+    for key in ("synth_seconds", "judge_seconds", "seconds"):
+        attrs[key] = sum(r.attrs[key] for r in rounds)
+    metrics = {name: np.concatenate([r.metrics[name] for r in rounds]) for name in rounds[0].metrics}
+    return Shard(Grasp.cat([r.grasp for r in rounds]), np.concatenate([r.success for r in rounds]),
+                 tuple(x for r in rounds for x in r.reason), metrics, attrs)
+
+
+def _round(hand_name: str, hand, obj, object_id: str, problem: SynthesisProblem, generator: torch.Generator,
+           judge: str) -> Shard:
+    """One batch: synthesise, clip joints, round to float32, judge, measure."""
+    config = problem.config
+    start = time.perf_counter()
     result = synthesise(hand, obj, config, generator=generator, problem=problem)
     synth_seconds = time.perf_counter() - start
 
@@ -92,9 +122,7 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
         "shake_rotation": np.stack([v.rotations for v in verdicts]),
         "shake_passed": np.stack([v.passed for v in verdicts]).astype(np.float32),
     }
-    attrs = {"method": "dexgraspnet-annealing", "hand": hand_name, "seed": int(seed),
-             "object_seed": object_seed(seed, object_id), "judge": judge,
-             "synthesis": asdict(config), "synth_seconds": synth_seconds,
-             "judge_seconds": judge_seconds, "seconds": synth_seconds + judge_seconds}
+    attrs = {"synth_seconds": synth_seconds, "judge_seconds": judge_seconds,
+             "seconds": synth_seconds + judge_seconds}
     return Shard(grasp, np.array([v.success for v in verdicts]), tuple(v.reason for v in verdicts),
                  metrics, attrs)

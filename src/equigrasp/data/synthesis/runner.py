@@ -59,7 +59,7 @@ def select_objects(spec: str | Sequence[str]) -> list[str]:
 
 
 def synthesise_object(hand_name: str, object_id: str, out: str, config: SynthesisConfig | None,
-                      seed: int, judge: str) -> dict:
+                      seed: int, judge: str, target_passed: int | None = None, max_rounds: int = 1) -> dict:
     """One task: make the object's shard and write it; returns its index entry."""
     import torch
 
@@ -71,7 +71,8 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
     else:
         from equigrasp.data.synthesis.pipeline import dexterous_shard
 
-        shard = dexterous_shard(hand_name, object_id, config or SynthesisConfig(), seed=seed, judge=judge)
+        shard = dexterous_shard(hand_name, object_id, config or SynthesisConfig(), seed=seed, judge=judge,
+                                target_passed=target_passed, max_rounds=max_rounds)
     write_shard(shard_path(out, object_id), shard)
     return {"object_id": object_id, "grasps": len(shard.grasp), "passed": int(shard.success.sum()),
             "seconds": shard.attrs.get("seconds", float("nan"))}
@@ -79,6 +80,7 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
+                  target_passed: int | None = None, max_rounds: int = 1,
                   workers: int | None = None, ray_address: str | None = None,
                   info: dict | None = None, stream=None) -> dict:
     """Make the shards of every selected object not yet in ``out``; returns the index.
@@ -88,6 +90,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         out: the dataset folder (created).
         config: dexterous synthesis config (ignored for ``panda``).
         seed: base seed; judge: shake-test preset.
+        target_passed, max_rounds: dexterous hands synthesise rounds of ``config.batch_size``
+            per object until ``target_passed`` passed or ``max_rounds`` rounds ran.
         workers: local processes (default: this machine's CPUs), or Ray tasks in flight.
         ray_address: None for the local pool; ``"local"`` or a cluster address for Ray.
         info: stored in the index (what built it).
@@ -103,12 +107,13 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     done = finished_objects(out)
     todo = [i for i in ids if i not in done]
     meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge,
+            "target_passed": target_passed, "max_rounds": max_rounds,
             "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
     write_index(out, meta)
     stream = sys.stderr if stream is None else stream
     print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
           f"{len(todo)} to go -> {out}", file=stream)
-    args = (hand_name, str(out), config, seed, judge)
+    args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds)
     progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
     if ray_address is not None:
         _run_ray(todo, args, ray_address, workers, progress, out, stream)
