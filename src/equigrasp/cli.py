@@ -115,6 +115,22 @@ def _synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _card(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from equigrasp._io import atomic_write
+    from equigrasp.data.card import dataset_card
+
+    text = dataset_card(args.dataset, args.name or Path(args.dataset).name)
+    if args.out is None:
+        print(text, end="")
+        return 0
+    with atomic_write(args.out, "w") as f:
+        f.write(text)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from equigrasp import __version__
 
@@ -175,6 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
     p.set_defaults(run=_synth)
+
+    p = sub.add_parser("card", help="write a dataset folder's card (Markdown) from its shards")
+    p.add_argument("dataset", help="dataset folder (made by `equigrasp synth`)")
+    p.add_argument("--name", default=None, help="title (default: the folder name)")
+    p.add_argument("--out", default=None, help="Markdown file (default: print)")
+    p.set_defaults(run=_card)
 
     p = sub.add_parser("demo", help="load the default hand and object and draw them")
     p.add_argument("--hand", default="shadow", help="hand name (see `equigrasp hands`)")

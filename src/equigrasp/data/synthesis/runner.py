@@ -7,7 +7,9 @@ hand) and writes its shard atomically itself, so:
 * a rerun skips every object whose shard exists (a shard that exists is complete);
 * a run killed at any moment, even with SIGKILL, loses only the objects in progress (the
   rerun deletes their half-written temporary files);
-* the parent rebuilds ``index.json`` from the shards after every finished object.
+* the parent rebuilds ``index.json`` from the shards after every finished object;
+* ``splits.json`` (object-level train / val / test, :func:`~equigrasp.data.dataset.make_splits`)
+  is written once, from the whole object list, before the first object is made.
 
 Backends: a local process pool (``spawn``ed workers, one torch thread each) by default, Ray
 tasks when ``ray_address`` is given (``"local"`` runs Ray in this machine, the tests use it).
@@ -110,6 +112,10 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
             "target_passed": target_passed, "max_rounds": max_rounds,
             "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
     write_index(out, meta)
+    if not (out / "splits.json").exists():  # object-level splits fixed before any object is made
+        from equigrasp.data.dataset import make_splits, save_splits
+
+        save_splits(out, make_splits(ids, seed=seed))
     stream = sys.stderr if stream is None else stream
     print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
           f"{len(todo)} to go -> {out}", file=stream)

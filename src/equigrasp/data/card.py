@@ -1,0 +1,110 @@
+"""Dataset cards: the figures of a dataset folder, measured from its shards, as Markdown.
+
+``equigrasp card DIR --name NAME --out docs/datasets/NAME.md``. Every figure comes from the
+shards themselves (what was kept, with the judge's labels), so a card can be regenerated after a
+rebuild or a resumed build and always describes the files next to it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from equigrasp.data.shards import load_index, read_shard
+from equigrasp.eval.diversity import joint_std, rotation_diversity_deg
+
+
+def dataset_stats(root: str | Path) -> dict:
+    """Per-object and total figures of the dataset at ``root`` (see :func:`dataset_card`)."""
+    root = Path(root)
+    index = load_index(root)
+    splits = _splits(root)
+    rows, passing_penetration = [], []
+    for object_id, entry in sorted(index["objects"].items()):
+        shard = read_shard(root / entry["file"], validate=False)
+        ok = shard.success
+        passed = shard.grasp[np.flatnonzero(ok).tolist()]
+        m = shard.metrics
+        if "penetration" in m:
+            passing_penetration.append(m["penetration"][ok])
+        rows.append({
+            "object_id": object_id, "split": splits.get(object_id, "-"), "candidates": len(ok),
+            "passed": int(ok.sum()),
+            "penetration_mm": 1000 * _mean(m.get("penetration"), ok),
+            "penetration_max_mm": 1000 * _max(m.get("penetration"), ok),
+            "q1_positive": _mean(None if "q1" not in m else (m["q1"] > 0).astype(float), ok),
+            "joint_std_rad": joint_std(passed.joints) if len(passed) else math.nan,
+            "rotation_diversity_deg": rotation_diversity_deg(passed.rotation) if len(passed) else math.nan,
+            "core_seconds": float(shard.attrs.get("seconds", math.nan)),
+            "rounds": shard.attrs.get("rounds", 1),
+            "reasons": {r: int(sum(x == r for x in shard.reason)) for r in sorted(set(shard.reason))},
+        })
+    candidates = sum(r["candidates"] for r in rows)
+    passed = sum(r["passed"] for r in rows)
+    all_pen = np.concatenate(passing_penetration) if passing_penetration else np.zeros(0)
+    return {"info": index.get("info", {}), "objects": rows, "candidates": candidates, "passed": passed,
+            "pass_rate": passed / candidates if candidates else math.nan,
+            "penetration_mm": 1000 * float(all_pen.mean()) if len(all_pen) else math.nan,
+            "core_seconds": float(np.nansum([r["core_seconds"] for r in rows])),
+            "split_counts": {s: sum(1 for r in rows if r["split"] == s) for s in ("train", "val", "test")}}
+
+
+def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = None,
+                 wall_seconds: float | None = None, notes: str = "") -> str:
+    """The Markdown card of the dataset at ``root``."""
+    s = dataset_stats(root)
+    info = s["info"]
+    command = rebuild_command or info.get("command", "(not recorded)")
+    lines = [f"# {name}", "",
+             f"Hand `{info.get('hand', '?')}`; {len(s['objects'])} objects; {s['candidates']} candidates judged, "
+             f"{s['passed']} passed the `{info.get('judge', 'default')}` shake test "
+             f"(pass rate of raw candidates {100 * s['pass_rate']:.1f} %). Every candidate is kept, "
+             "labelled (`labels/success`, `labels/reason`), with its metrics.", "",
+             "Rebuild (a rerun resumes: finished objects are skipped):", "", "```", command, "```", "",
+             f"Build time: {s['core_seconds'] / 3600:.2f} core-hours of synthesis + judging"
+             + (f", {wall_seconds / 3600:.2f} h wall" if wall_seconds else "") + ".", "",
+             f"Splits (object level, `splits.json`): train {s['split_counts']['train']}, "
+             f"val {s['split_counts']['val']}, test {s['split_counts']['test']} objects.", "",
+             f"Passing grasps: mean penetration {s['penetration_mm']:.2f} mm (deepest hand surface point "
+             "inside the exact object mesh, the metric of `equigrasp eval`).", ""]
+    if notes:
+        lines += [notes, ""]
+    lines += ["| object | split | candidates | passed | pen. mean / max (mm) | Q1 > 0 | joint std (rad) "
+              "| rot. div. (deg) | rounds | core s |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in s["objects"]:
+        lines.append(f"| `{r['object_id']}` | {r['split']} | {r['candidates']} | {r['passed']} | "
+                     f"{_fmt(r['penetration_mm'])} / {_fmt(r['penetration_max_mm'])} | "
+                     f"{_fmt(100 * r['q1_positive'], 0)} % | {_fmt(r['joint_std_rad'], 3)} | "
+                     f"{_fmt(r['rotation_diversity_deg'], 1)} | {r['rounds']} | {_fmt(r['core_seconds'], 0)} |")
+    few = [r["object_id"] for r in s["objects"] if r["passed"] < 100]
+    if few:
+        lines += ["", f"Objects with fewer than 100 passing grasps ({len(few)}): "
+                  + ", ".join(f"`{o}`" for o in few) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _splits(root: Path) -> dict[str, str]:
+    if not (root / "splits.json").is_file():
+        return {}
+    from equigrasp.data.dataset import load_splits
+
+    return {object_id: split for split, ids in load_splits(root).items() for object_id in ids}
+
+
+def _mean(values, mask) -> float:
+    if values is None or not mask.any():
+        return math.nan
+    return float(np.mean(np.asarray(values)[mask]))
+
+
+def _max(values, mask) -> float:
+    if values is None or not mask.any():
+        return math.nan
+    return float(np.max(np.asarray(values)[mask]))
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"

@@ -1,0 +1,47 @@
+"""Dataset cards: figures measured from the shards, the rebuild command, the CLI."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from equigrasp.cli import main
+from equigrasp.data.card import dataset_card, dataset_stats
+from equigrasp.data.dataset import make_splits, save_splits
+from equigrasp.data.shards import shard_path, write_index, write_shard
+from test_data_shards import make_shard
+
+
+def build(root):
+    ids = ["primitives/sphere_r040", "household/mug"]
+    for i, name in enumerate(ids):
+        write_shard(shard_path(root, name), make_shard(name, b=6, seed=i))
+    write_index(root, {"hand": "shadow", "judge": "default", "command": "equigrasp synth --hand shadow ..."})
+    save_splits(root, make_splits(ids, val_fraction=0.0, test_fraction=0.5))
+    return ids
+
+
+def test_stats_count_what_the_shards_hold(tmp_path):
+    build(tmp_path)
+    s = dataset_stats(tmp_path)
+    assert s["candidates"] == 12 and s["passed"] == 6 and math.isclose(s["pass_rate"], 0.5)
+    # make_shard: penetration linspace(0, 4 mm, 6), passing rows 0, 2, 4 -> 0, 1.6, 3.2 mm
+    np.testing.assert_allclose(s["penetration_mm"], 1.6, atol=1e-4)
+    row = s["objects"][0]
+    np.testing.assert_allclose(row["penetration_max_mm"], 3.2, atol=1e-4)
+    assert row["joint_std_rad"] > 0 and 0 < row["rotation_diversity_deg"] < 180
+    assert s["split_counts"] == {"train": 1, "val": 0, "test": 1}
+    assert math.isclose(s["core_seconds"], 3.0)
+
+
+def test_card_names_the_rebuild_command_and_every_object(tmp_path, capsys):
+    ids = build(tmp_path)
+    card = dataset_card(tmp_path, "tiny")
+    assert card.startswith("# tiny") and "equigrasp synth --hand shadow ..." in card
+    assert all(f"`{i}`" in card for i in ids) and "pass rate of raw candidates 50.0 %" in card
+    out = tmp_path / "card.md"
+    assert main(["card", str(tmp_path), "--name", "tiny", "--out", str(out)]) == 0
+    assert out.read_text() == card
+    assert main(["card", str(tmp_path / "missing")]) == 2
+    assert "not an equigrasp dataset folder" in capsys.readouterr().err
