@@ -115,13 +115,14 @@ class SynthesisConfig:
         return 6 if self.rotation == "rot6d" else 3
 
 
-# Named configs. "dexgraspnet" is DexGraspNet's own schedule (the dataclass defaults). "fast" is
-# what `equigrasp synth` uses: the same weights and annealing curve, compressed 4x in steps
-# (the temperature and step size fall per step 4x faster), DexGraspNet's keypoint E_spen, 128
-# grasps per object; measured in BENCHMARKS.md ("Synthesis") to give the same judge pass rate
-# per candidate at a fraction of the time.
+# Named configs. "dexgraspnet" is DexGraspNet's own schedule: the dataclass defaults (its weights,
+# 6000 steps, 500 grasps per object) with its keypoint E_spen. "fast" is what `equigrasp synth`
+# uses: the same weights and annealing curve with the periods halved (temperature and step size
+# fall twice as fast per step), stopped after 1500 steps (where DexGraspNet's curve is at step
+# 3000), 128 grasps per batch. Throughput of both, measured in one run: BENCHMARKS.md
+# ("Synthesis").
 SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
-    "dexgraspnet": SynthesisConfig(),
+    "dexgraspnet": SynthesisConfig(self_penetration="keypoint"),
     "fast": SynthesisConfig(batch_size=128, iterations=1500, annealing_period=15, step_size_period=25,
                             self_penetration="keypoint"),
 }
