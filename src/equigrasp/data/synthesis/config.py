@@ -119,11 +119,12 @@ class SynthesisConfig:
 # 6000 steps, 500 grasps per object) with its keypoint E_spen. "fast" is what `equigrasp synth`
 # uses: the same weights and annealing curve with the periods halved (temperature and step size
 # fall twice as fast per step), stopped after 1500 steps (where DexGraspNet's curve is at step
-# 3000), 128 grasps per batch. Throughput of both, measured in one run: BENCHMARKS.md
+# 3000), 256 grasps per batch (the cheapest per grasp on one CPU thread: bench/synth_bench.py
+# --batch 128 256 512 gives 0.58, 0.36 and 0.45 ms per grasp-step on household/mug). Throughput of both, measured in one run: BENCHMARKS.md
 # ("Synthesis").
 SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
     "dexgraspnet": SynthesisConfig(self_penetration="keypoint"),
-    "fast": SynthesisConfig(batch_size=128, iterations=1500, annealing_period=15, step_size_period=25,
+    "fast": SynthesisConfig(batch_size=256, iterations=1500, annealing_period=15, step_size_period=25,
                             self_penetration="keypoint"),
 }
 
