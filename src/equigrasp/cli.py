@@ -73,9 +73,9 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from equigrasp.grasp import Grasp
     from equigrasp.demo import resolve_object
     from equigrasp.errors import InvalidInputError
+    from equigrasp.grasp import Grasp
     from equigrasp.sim.export import export_dexgraspbench
 
     grasps = Grasp.load(args.grasps)

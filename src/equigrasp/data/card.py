@@ -40,6 +40,7 @@ def dataset_stats(root: str | Path) -> dict:
             "core_seconds": float(shard.attrs.get("seconds", math.nan)),
             "rounds": shard.attrs.get("rounds", 1),
             "reasons": {r: int(sum(x == r for x in shard.reason)) for r in sorted(set(shard.reason))},
+            "skipped": shard.attrs.get("skipped"),
         })
     candidates = sum(r["candidates"] for r in rows)
     passed = sum(r["passed"] for r in rows)
@@ -79,7 +80,11 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
                      f"{_fmt(r['penetration_mm'])} / {_fmt(r['penetration_max_mm'])} | "
                      f"{_fmt(100 * r['q1_positive'], 0)} % | {_fmt(r['joint_std_rad'], 3)} | "
                      f"{_fmt(r['rotation_diversity_deg'], 1)} | {r['rounds']} | {_fmt(r['core_seconds'], 0)} |")
-    few = [r["object_id"] for r in s["objects"] if r["passed"] < 100]
+    skipped = [r for r in s["objects"] if r["skipped"]]
+    if skipped:
+        lines += ["", f"Objects without candidates ({len(skipped)}):", ""]
+        lines += [f"- `{r['object_id']}`: {r['skipped']}" for r in skipped]
+    few = [r["object_id"] for r in s["objects"] if r["passed"] < 100 and not r["skipped"]]
     if few:
         lines += ["", f"Objects with fewer than 100 passing grasps ({len(few)}): "
                   + ", ".join(f"`{o}`" for o in few) + "."]

@@ -6,7 +6,8 @@
 
 Building blocks: :func:`build_scene` (hand + object scene), :class:`ShakeTest` (one grasp),
 :func:`judge_grasps` (many, over processes or Ray), :func:`close_fingers` (close a hand onto an
-object until contact), :func:`export_dexgraspbench` (files for DexGraspBench's own judge).
+object until contact), :func:`export_dexgraspbench` (files for DexGraspBench's own judge),
+:func:`lift_and_shake` (a gravity-on pick-up test of parallel-jaw grasps, ACRONYM-style).
 """
 
 from equigrasp.sim.closing import close_fingers
@@ -18,13 +19,15 @@ from equigrasp.sim.config import (
     preset_names,
 )
 from equigrasp.sim.export import DexGraspBenchExport, export_dexgraspbench
+from equigrasp.sim.lift import LiftConfig, LiftResult, LiftTest, build_lift_scene, lift_and_shake
 from equigrasp.sim.pool import judge_grasps, judge_tasks
 from equigrasp.sim.scene import Scene, build_scene
 from equigrasp.sim.shake import DirectionResult, ShakeResult, ShakeTest
 from equigrasp.sim.targets import ClosingRule, closing_rule
 
 __all__ = [
-    "DIRECTIONS", "PRESETS", "ClosingRule", "DexGraspBenchExport", "DirectionResult", "Scene",
+    "DIRECTIONS", "PRESETS", "ClosingRule", "DexGraspBenchExport", "DirectionResult", "LiftConfig",
+    "LiftResult", "LiftTest", "Scene", "build_lift_scene", "lift_and_shake",
     "ShakeConfig", "ShakeResult", "ShakeTest", "build_scene", "close_fingers", "closing_rule",
     "export_dexgraspbench", "get_preset", "judge_grasps", "judge_tasks", "preset_names",
 ]

@@ -8,10 +8,17 @@
 ...                     SynthesisConfig(batch_size=8, iterations=300),
 ...                     generator=torch.Generator().manual_seed(0))  # doctest: +SKIP
 
-Modules: :mod:`.config` (weights and schedule), :mod:`.init` (initial poses), :mod:`.energy`
-(the named energy terms), :mod:`.optimise` (RMSProp + annealing).
+Modules: :mod:`.config` (weights, schedule, presets), :mod:`.init` (initial poses),
+:mod:`.energy` (the named energy terms), :mod:`.optimise` (RMSProp + annealing),
+:mod:`.pipeline` (one object's judged shard), :mod:`.runner` (``equigrasp synth``),
+:mod:`.antipodal` (Panda: antipodal sampling labelled by a lift-and-shake test).
 """
 
+from equigrasp.data.synthesis.antipodal import (
+    AntipodalConfig,
+    antipodal_candidates,
+    panda_shard,
+)
 from equigrasp.data.synthesis.config import (
     ROTATION_REPRESENTATIONS,
     SELF_PENETRATION_TERMS,
@@ -39,6 +46,9 @@ from equigrasp.data.synthesis.optimise import (
 )
 
 __all__ = [
+    "AntipodalConfig",
+    "antipodal_candidates",
+    "panda_shard",
     "ROTATION_REPRESENTATIONS",
     "SELF_PENETRATION_TERMS",
     "TERM_NAMES",

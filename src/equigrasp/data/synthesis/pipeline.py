@@ -36,9 +36,9 @@ from equigrasp.data.synthesis.energy import (
     chosen_contacts,
 )
 from equigrasp.data.synthesis.optimise import synthesise
+from equigrasp.errors import InvalidInputError
 from equigrasp.eval.contact import penetration_depth
 from equigrasp.eval.forces import hand_q1
-from equigrasp.errors import InvalidInputError
 from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object

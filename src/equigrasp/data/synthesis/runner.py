@@ -25,6 +25,8 @@ from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
 
+import numpy as np
+
 from equigrasp.data.shards import finished_objects, shard_path, write_index, write_shard
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.errors import InvalidInputError
@@ -67,9 +69,12 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
 
     torch.set_num_threads(1)
     if hand_name == "panda":
-        from equigrasp.data.synthesis.antipodal import panda_shard
+        from equigrasp.data.synthesis.antipodal import DATASET_CONFIG, panda_shard
 
-        shard = panda_shard(object_id, seed=seed, judge_preset=judge)
+        try:
+            shard = panda_shard(object_id, DATASET_CONFIG, seed=seed, judge_preset=judge, workers=1)
+        except InvalidInputError as exc:  # e.g. wider than the gripper everywhere: recorded, not retried
+            shard = empty_shard(hand_name, object_id, str(exc))
     else:
         from equigrasp.data.synthesis.pipeline import dexterous_shard
 
@@ -78,6 +83,20 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
     write_shard(shard_path(out, object_id), shard)
     return {"object_id": object_id, "grasps": len(shard.grasp), "passed": int(shard.success.sum()),
             "seconds": shard.attrs.get("seconds", float("nan"))}
+
+
+def empty_shard(hand_name: str, object_id: str, reason: str):
+    """A shard with no grasps for an object that admits none; ``attrs["skipped"]`` says why."""
+    import torch
+
+    from equigrasp.data.shards import Shard
+    from equigrasp.grasp import Grasp
+    from equigrasp.hands import get_hand
+
+    hand = get_hand(hand_name)
+    grasp = Grasp(hand_name, torch.zeros(0, 3, 3), torch.zeros(0, 3), torch.zeros(0, hand.dof), hand.joint_names,
+                  object_id=object_id)
+    return Shard(grasp, np.zeros(0, dtype=bool), (), {}, {"skipped": reason, "seconds": 0.0})
 
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
