@@ -45,3 +45,17 @@ def test_card_names_the_rebuild_command_and_every_object(tmp_path, capsys):
     assert out.read_text() == card
     assert main(["card", str(tmp_path / "missing")]) == 2
     assert "not an equigrasp dataset folder" in capsys.readouterr().err
+
+
+def test_objects_without_candidates_are_recorded_and_listed(tmp_path):
+    from equigrasp.data.shards import read_shard
+    from equigrasp.data.synthesis.runner import empty_shard
+
+    build(tmp_path)
+    path = write_shard(shard_path(tmp_path, "primitives/box_x200_y050_z020"),
+                       empty_shard("shadow", "primitives/box_x200_y050_z020", "wider than the gripper everywhere"))
+    assert len(read_shard(path).grasp) == 0
+    write_index(tmp_path)
+    card = dataset_card(tmp_path, "tiny")
+    assert "Objects without candidates (1)" in card and "wider than the gripper everywhere" in card
+    assert dataset_stats(tmp_path)["candidates"] == 12

@@ -75,9 +75,26 @@ def test_patch_errors(scene):
     patches = PointPatches.build(points)
     with pytest.raises(InvalidInputError, match="max_distance"):
         pose.signed_distance(points[None].expand(len(R), -1, -1), None, patches=patches)
-    with pytest.raises(InvalidInputError, match="points"):
+    with pytest.raises(InvalidInputError, match="patches' own"):
         pose.signed_distance(points[None, :10].expand(len(R), -1, -1), 0.0, patches=patches)
+    with pytest.raises(InvalidInputError, match="patches' own"):  # same count, other points
+        pose.signed_distance((points + 1e-3)[None].expand(len(R), -1, -1), 0.0, patches=patches)
     with pytest.raises(InvalidInputError, match="non-empty"):
         PointPatches.build(torch.zeros(0, 3))
     with pytest.raises(InvalidInputError, match="NaN"):
         PointPatches.build(torch.full((4, 3), float("nan")))
+
+
+@pytest.mark.parametrize("shift", [0.0, 50.0])
+def test_patch_culling_is_exact_in_float32_away_from_the_origin(scene, shift):
+    """Hands and cloud moved 50 m away, in float32: the culled values still equal the dense ones."""
+    hand, points, R, t, q = scene
+    offset = torch.tensor([shift, -shift, 0.3 * shift], dtype=F64)
+    points32 = (points + offset).float()
+    pose = hand.pose(R.float(), (t + offset).float(), q.float())
+    P = points32[None].expand(len(R), -1, -1)
+    with torch.no_grad():
+        dense = pose.signed_distance(P, None).clamp_max(0.004)
+        patched = pose.signed_distance(P, 0.004, patches=PointPatches.build(points32))
+    assert (dense < 0.004).sum() > 20
+    torch.testing.assert_close(patched, dense, atol=1e-6 + 1e-6 * shift, rtol=0)  # float32 rounding at |x|

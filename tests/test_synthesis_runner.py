@@ -66,23 +66,69 @@ def test_sigkill_loses_nothing_that_had_finished(tmp_path):
     objects = ["primitives/sphere_r040", "primitives/sphere_r030", "primitives/box_x060_y060_z060",
                "primitives/cylinder_r030_h120"]
     cmd = [sys.executable, "-m", "equigrasp.cli", "synth", "--hand", "shadow", "--objects", ",".join(objects),
-           "--out", str(tmp_path), "--workers", "1", "--batch-size", "4", "--iterations", "5"]
+           "--out", str(tmp_path), "--workers", "2", "--batch-size", "4", "--iterations", "5"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.monotonic() + 240
+    deadline = time.monotonic() + 120
     while not finished_objects(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGKILL)
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its spawned pool workers
     proc.wait()
     done = finished_objects(tmp_path)
     assert 1 <= len(done) < len(objects), "the run must be killed after one object and before the last"
     stamps = {k: p.stat().st_mtime_ns for k, p in done.items()}
-    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    stale = tmp_path / "shards" / ".primitives_cylinder_r030_h120.h5.x1y2.tmp"  # as a killed writer leaves it
+    stale.write_bytes(b"half a shard")
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert rerun.returncode == 0, rerun.stderr
     after = finished_objects(tmp_path)
     assert set(after) == set(objects)
     assert all(after[k].stat().st_mtime_ns == stamps[k] for k in stamps)  # not redone
-    assert not list((tmp_path / "shards").glob(".*.tmp"))
+    assert not stale.exists()
     assert set(load_index(tmp_path)["objects"]) == set(objects)
+
+
+def test_a_failing_object_is_recorded_and_the_others_finish(tmp_path, monkeypatch):
+    import equigrasp.data.synthesis.runner as runner
+
+    real = runner.synthesise_object
+
+    def flaky(hand_name, object_id, *args):
+        if object_id == OBJECTS[0]:
+            raise RuntimeError("simulated crash")
+        return real(hand_name, object_id, *args)
+
+    monkeypatch.setattr(runner, "synthesise_object", flaky)
+    log = io.StringIO()
+    with pytest.raises(runner.SynthesisFailed, match="1 of 2 objects failed"):
+        run_synthesis("shadow", OBJECTS, tmp_path, config=TINY, workers=1, stream=log)
+    assert "FAILED (RuntimeError: simulated crash)" in log.getvalue()
+    index = load_index(tmp_path)
+    assert set(index["objects"]) == {OBJECTS[1]}
+    assert index["info"]["failed"] == {OBJECTS[0]: "RuntimeError: simulated crash"}
+    monkeypatch.setattr(runner, "synthesise_object", real)
+    assert set(run_synthesis("shadow", OBJECTS, tmp_path, config=TINY, workers=1, stream=io.StringIO())["objects"]) \
+        == set(OBJECTS)
+
+
+def test_resuming_with_other_options_or_objects_is_refused(tmp_path):
+    run_synthesis("shadow", OBJECTS[:1], tmp_path, config=TINY, workers=1, stream=io.StringIO())
+    with pytest.raises(InvalidInputError, match="seed"):
+        run_synthesis("shadow", OBJECTS[:1], tmp_path, config=TINY, seed=1, workers=1, stream=io.StringIO())
+    with pytest.raises(InvalidInputError, match="synthesis"):
+        run_synthesis("shadow", OBJECTS[:1], tmp_path, config=SynthesisConfig(batch_size=4, iterations=6,
+                      num_object_points=200, self_penetration="keypoint"), workers=1, stream=io.StringIO())
+    with pytest.raises(InvalidInputError, match="splits.json"):
+        run_synthesis("shadow", OBJECTS, tmp_path, config=TINY, workers=1, stream=io.StringIO())
+
+
+def test_bad_options_fail_before_any_work(tmp_path):
+    for kwargs, error in [({"judge": "nojudge"}, UnknownNameError), ({"max_rounds": 0}, InvalidInputError),
+                          ({"workers": 0}, InvalidInputError)]:
+        with pytest.raises(error):
+            run_synthesis("shadow", OBJECTS, tmp_path, config=TINY, stream=io.StringIO(), **kwargs)
+    with pytest.raises(UnknownNameError, match="no object"):
+        run_synthesis("shadow", "primitives/sphere_r999", tmp_path, config=TINY, workers=1, stream=io.StringIO())
+    assert not (tmp_path / "shards").exists()
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed (equigrasp[distributed])")

@@ -98,14 +98,18 @@ def _import(args: argparse.Namespace) -> int:
 
 def _synth(args: argparse.Namespace) -> int:
     import dataclasses
+    import shlex
 
     from equigrasp.data.synthesis.config import synthesis_preset
     from equigrasp.data.synthesis.runner import run_synthesis
+    from equigrasp.errors import InvalidInputError
 
     config = synthesis_preset(args.preset)
     changes = {k: v for k, v in (("batch_size", args.batch_size), ("iterations", args.iterations)) if v is not None}
     config = dataclasses.replace(config, **changes)
-    command = "equigrasp synth " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "equigrasp synth"
+    if args.target_passed is not None and args.max_rounds == 1:
+        raise InvalidInputError("--target-passed needs --max-rounds > 1 (one round is one batch: nothing to stop early)")
+    command = shlex.join(["equigrasp", *args.argv])
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
                           target_passed=args.target_passed, max_rounds=args.max_rounds, workers=args.workers, ray_address=args.ray_address,
                           info={"command": command, "preset": args.preset})
@@ -207,7 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
     try:
         return args.run(args)
     except EquigraspError as exc:

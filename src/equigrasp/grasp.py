@@ -95,8 +95,10 @@ class Grasp:
         """Select grasps; an int keeps the batch dimension (returns a batch of one)."""
         if isinstance(index, int):
             index = slice(index, index + 1) if index != -1 else slice(-1, None)
-        elif not isinstance(index, slice):
+        elif not isinstance(index, (slice, torch.Tensor)):
             index = torch.as_tensor(index)
+            if index.numel() == 0:  # an empty list selects nothing (as_tensor([]) is float)
+                index = index.long()
         return dataclasses.replace(self, **{n: v[index] for n, v in self._tensors().items()})
 
     @staticmethod

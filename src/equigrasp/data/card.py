@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from equigrasp.data.shards import load_index, read_shard
+from equigrasp.data.shards import finished_objects, load_index, read_shard
 from equigrasp.eval.diversity import joint_std, rotation_diversity_deg
 
 
@@ -22,8 +22,8 @@ def dataset_stats(root: str | Path) -> dict:
     index = load_index(root)
     splits = _splits(root)
     rows, passing_penetration = [], []
-    for object_id, entry in sorted(index["objects"].items()):
-        shard = read_shard(root / entry["file"], validate=False)
+    for object_id, path in sorted(finished_objects(root).items()):  # the shards, not a stale index
+        shard = read_shard(path, validate=False)
         ok = shard.success
         passed = shard.grasp[np.flatnonzero(ok).tolist()]
         m = shard.metrics
@@ -60,7 +60,7 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
     command = rebuild_command or info.get("command", "(not recorded)")
     lines = [f"# {name}", "",
              f"Hand `{info.get('hand', '?')}`; {len(s['objects'])} objects; {s['candidates']} candidates judged, "
-             f"{s['passed']} passed the `{info.get('judge', 'default')}` shake test "
+             f"{s['passed']} passed {_test_name(info)} "
              f"(pass rate of raw candidates {100 * s['pass_rate']:.1f} %). Every candidate is kept, "
              "labelled (`labels/success`, `labels/reason`), with its metrics.", "",
              "Rebuild (a rerun resumes: finished objects are skipped):", "", "```", command, "```", "",
@@ -89,6 +89,13 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
         lines += ["", f"Objects with fewer than 100 passing grasps ({len(few)}): "
                   + ", ".join(f"`{o}`" for o in few) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _test_name(info: dict) -> str:
+    if info.get("hand") == "panda":
+        return ("the gravity-on lift-and-shake test (`equigrasp.sim.lift`; the shared judge's verdict is "
+                f"metric `judge_{info.get('judge', 'default')}`)")
+    return f"the `{info.get('judge', 'default')}` shake test"
 
 
 def _splits(root: Path) -> dict[str, str]:

@@ -129,11 +129,10 @@ def finished_objects(root: str | os.PathLike) -> dict[str, Path]:
 
     out = {}
     for path in sorted((Path(root) / "shards").glob("*.h5")):
-        try:
-            with h5py.File(path, "r") as f:
-                object_id = f.attrs.get("object_id")
-        except OSError:
+        if not h5py.is_hdf5(path):
             continue  # not an HDF5 file: never a shard of ours (those are renamed into place whole)
+        with h5py.File(path, "r") as f:  # other errors (locking, permissions) must not hide a shard
+            object_id = f.attrs.get("object_id")
         if object_id is not None:
             out[object_id.decode() if isinstance(object_id, bytes) else str(object_id)] = path
     return out

@@ -126,13 +126,13 @@ class HandPose:
         _check_points(points_object, self.links)
         if max_distance is not None and not math.isfinite(max_distance):
             raise InvalidInputError(f"max_distance must be a finite number of metres or None, got {max_distance}")
-        if patches is not None and (max_distance is None or points_object.shape[1] != len(patches)):
-            raise InvalidInputError(f"patches need a max_distance and the patches' own {len(patches)} points; "
-                                    f"got max_distance={max_distance}, {points_object.shape[1]} points")
+        if patches is not None:
+            _check_patches(patches, points_object, max_distance)
         T = self.primitive_poses()  # (B, G, 4, 4), with autograd if the links carry it
         with torch.no_grad():
             if patches is not None:
-                values, nearest = _nearest_patches(self.buffers.primitives, T.detach(), patches, float(max_distance))
+                values, nearest = _nearest_patches(self.buffers.primitives, T.detach(), patches, float(max_distance),
+                                                   self.links[:, 0, :3, 3].detach())
             elif max_distance is None:
                 values, nearest = _nearest_dense(self.buffers.primitives, T.detach(), points_object.detach())
             else:
@@ -274,25 +274,36 @@ def _nearest_culled(groups, T: torch.Tensor, points: torch.Tensor, max_distance:
     return best.view(b, n), nearest.view(b, n)
 
 
-def _nearest_patches(groups, T: torch.Tensor, patches: PointPatches, max_distance: float
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
+def _check_patches(patches: PointPatches, points: torch.Tensor, max_distance: float | None) -> None:
+    if max_distance is None:
+        raise InvalidInputError("patches need a max_distance (the culling bound); pass e.g. max_distance=0.0")
+    if points.shape[1] != len(patches) or patches.points.device != points.device or not torch.equal(
+            points, patches.points.to(points.dtype)[None].expand_as(points)):
+        raise InvalidInputError(f"with patches, every row of points_object must be the patches' own {len(patches)} "
+                                f"points (got {points.shape[1]} points that differ, or another device); build "
+                                "PointPatches from the cloud you query")
+
+
+def _nearest_patches(groups, T: torch.Tensor, patches: PointPatches, max_distance: float,
+                     origin: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Like :func:`_nearest_culled` for one cloud shared by all B grasps: (patch, primitive) pairs
     whose balls are farther apart than ``max_distance`` are skipped whole (a point within
     ``max_distance`` of a primitive lies within ``patch radius + primitive radius +
-    max_distance`` of the patch centre to primitive origin distance)."""
+    max_distance`` of the patch centre to primitive origin distance). Distances are taken
+    relative to each hand's ``origin`` (B, 3), so float32 rounding stays small far from 0."""
     b, n = T.shape[0], len(patches)
     best = T.new_full((b * n,), max_distance)
     nearest = torch.full((b * n,), -1, dtype=torch.long, device=T.device)
     patch_points = patches.patch_points.to(T.dtype)  # (C, P, 3)
-    center = patches.center.to(T.dtype)
-    center2 = center.square().sum(-1)[None, :, None]  # (1, C, 1)
+    center = patches.center.to(T.dtype)[None] - origin[:, None]  # (B, C, 3)
+    center2 = center.square().sum(-1)[:, :, None]  # (B, C, 1)
     for g in groups:
         G = len(g.index)
         R, c = T[:, g.index, :3, :3], T[:, g.index, :3, 3]  # (B, G, 3, 3), (B, G, 3)
-        reach = patches.radius[:, None] + (g.radius + max_distance + _CULL_SLACK)[None]  # (C, G)
+        reach = (patches.radius.to(T.dtype)[:, None] + (g.radius + max_distance + _CULL_SLACK)[None]).clamp_min(0.0)
+        c_rel = c - origin[:, None]
         # |centre - c|^2 = |centre|^2 + |c|^2 - 2 centre.c, as one batched matmul: (B, C, G)
-        gap2 = torch.baddbmm(center2 + c.square().sum(-1)[:, None], center[None].expand(b, -1, -1),
-                             c.transpose(1, 2), alpha=-2.0)
+        gap2 = torch.baddbmm(center2 + c_rel.square().sum(-1)[:, None], center, c_rel.transpose(1, 2), alpha=-2.0)
         bb, cc, kk = torch.nonzero(gap2 < reach.square()[None], as_tuple=True)
         if bb.numel() == 0:
             continue

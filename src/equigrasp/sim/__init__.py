@@ -19,7 +19,13 @@ from equigrasp.sim.config import (
     preset_names,
 )
 from equigrasp.sim.export import DexGraspBenchExport, export_dexgraspbench
-from equigrasp.sim.lift import LiftConfig, LiftResult, LiftTest, build_lift_scene, lift_and_shake
+from equigrasp.sim.lift import (
+    LiftConfig,
+    LiftResult,
+    LiftTest,
+    build_lift_scene,
+    lift_and_shake,
+)
 from equigrasp.sim.pool import judge_grasps, judge_tasks
 from equigrasp.sim.scene import Scene, build_scene
 from equigrasp.sim.shake import DirectionResult, ShakeResult, ShakeTest

@@ -362,6 +362,10 @@ def _to_grasp(hand, obj, pads: PadGeometry, out: dict) -> Grasp:
         normals=torch.stack([out["n1"], out["n2"]], dim=1).to(f32), object_id=obj.name)
 
 
+class NoCandidatesError(InvalidInputError):
+    """No antipodal candidate survives on an object (e.g. wider than the gripper everywhere)."""
+
+
 # What `equigrasp synth --hand panda` samples: a cone twice as wide as the physical one, drawn
 # across all of it, so that a shard holds positives AND negatives near the decision boundary
 # (GDN's evaluator and ACRONYM-style training need both; the default config gives ~90 %
@@ -387,21 +391,20 @@ def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lif
         workers: processes for the lift test (default: all CPUs).
 
     Raises:
-        InvalidInputError: no candidate survives (the message says which stage emptied, e.g. the
-            object is too large for the gripper everywhere).
+        NoCandidatesError (an InvalidInputError): no candidate survives (the message says which
+            stage emptied, e.g. the object is too large for the gripper everywhere).
     """
     from equigrasp.data.shards import Shard
+    from equigrasp.data.synthesis.pipeline import object_seed
     from equigrasp.hands import get_hand
     from equigrasp.objects import load_object
     from equigrasp.sim import judge_grasps
-
-    from equigrasp.data.synthesis.pipeline import object_seed
 
     hand, obj = get_hand("panda"), load_object(object_id)
     generator = torch.Generator().manual_seed(object_seed(seed, object_id))
     grasps, info = antipodal_candidates(hand, obj, config, generator=generator)
     if not len(grasps):
-        raise InvalidInputError(f"panda_shard({object_id!r}): no grasp candidate: {info['reason']}")
+        raise NoCandidatesError(f"panda_shard({object_id!r}): no grasp candidate: {info['reason']}")
     started = time.perf_counter()
     lifted = lift_and_shake(grasps, obj, lift, hand=hand, workers=workers, generator=generator)
     lift_seconds = time.perf_counter() - started

@@ -76,7 +76,7 @@ class SynthesisConfig:
         for name in ("weight_fc", "weight_dis", "weight_pen", "weight_spen", "weight_joints",
                      "spen_threshold", "distance_lower", "cone_angle", "joint_jitter"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise InvalidInputError(f"SynthesisConfig.{name} must be a finite number >= 0, got {value!r}")
         for name in ("step_size", "starting_temperature"):
             value = getattr(self, name)
@@ -87,6 +87,10 @@ class SynthesisConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise InvalidInputError(f"SynthesisConfig.{name} must be an integer >= 1, got {value!r}")
+        if not 0.0 < self.temperature_decay <= 1.0:
+            raise InvalidInputError(f"SynthesisConfig.temperature_decay must be in (0, 1], got {self.temperature_decay!r}")
+        if not math.isfinite(self.distance_upper):
+            raise InvalidInputError(f"SynthesisConfig.distance_upper must be finite (m), got {self.distance_upper!r}")
         for name in ("rmsprop_mu", "temperature_decay", "switch_probability"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:

@@ -7,7 +7,8 @@ exactly what the shard stores), shake-tests every candidate with the shared judg
 :class:`~equigrasp.data.shards.Shard` with
 
 * labels: ``success`` (passed the judge) and the judge's ``reason`` per grasp;
-* metrics (B,): ``energy`` (weighted total), ``energy_<term>`` for each named term,
+* metrics (B,): ``energy`` (weighted total), ``energy_<term>`` for each named term (the
+  optimiser's final state, before the joints are clipped into their limits),
   ``penetration`` (deepest hand-in-object depth from the exact object SDF, m, the metric of
   :mod:`equigrasp.eval`), ``q1`` (Ferrari-Canny of the hand's contacts, as the evaluation
   computes it), ``closing_displacement``; and (B, 6), in ``DIRECTIONS`` order,

@@ -17,6 +17,7 @@ tasks when ``ray_address`` is given (``"local"`` runs Ray in this machine, the t
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Sequence
@@ -27,9 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
-from equigrasp.data.shards import finished_objects, shard_path, write_index, write_shard
+from equigrasp.data.shards import (
+    finished_objects,
+    load_index,
+    shard_path,
+    shard_stem,
+    write_index,
+    write_shard,
+)
 from equigrasp.data.synthesis.config import SynthesisConfig
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import EquigraspError, InvalidInputError, UnknownNameError
 from equigrasp.eval.progress import Progress
 from equigrasp.objects.sets import OBJECT_SETS, object_set
 
@@ -67,13 +75,17 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
     """One task: make the object's shard and write it; returns its index entry."""
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # a worker's own process (run_synthesis restores it when run in the caller's)
     if hand_name == "panda":
-        from equigrasp.data.synthesis.antipodal import DATASET_CONFIG, panda_shard
+        from equigrasp.data.synthesis.antipodal import (
+            DATASET_CONFIG,
+            NoCandidatesError,
+            panda_shard,
+        )
 
         try:
             shard = panda_shard(object_id, DATASET_CONFIG, seed=seed, judge_preset=judge, workers=1)
-        except InvalidInputError as exc:  # e.g. wider than the gripper everywhere: recorded, not retried
+        except NoCandidatesError as exc:  # e.g. wider than the gripper everywhere: recorded, not retried
             shard = empty_shard(hand_name, object_id, str(exc))
     else:
         from equigrasp.data.synthesis.pipeline import dexterous_shard
@@ -99,6 +111,10 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
     return Shard(grasp, np.zeros(0, dtype=bool), (), {}, {"skipped": reason, "seconds": 0.0})
 
 
+# What a resumed run must share with the shards already in its folder.
+_BUILD_KEYS = ("hand", "seed", "judge", "target_passed", "max_rounds", "synthesis")
+
+
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
                   target_passed: int | None = None, max_rounds: int = 1,
@@ -108,69 +124,184 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
 
     Args:
         hand_name: registered hand; objects: a spec for :func:`select_objects`.
-        out: the dataset folder (created).
+        out: the dataset folder (created). One run at a time per folder (a lock file says so).
         config: dexterous synthesis config (ignored for ``panda``).
         seed: base seed; judge: shake-test preset.
         target_passed, max_rounds: dexterous hands synthesise rounds of ``config.batch_size``
             per object until ``target_passed`` passed or ``max_rounds`` rounds ran.
-        workers: local processes (default: this machine's CPUs), or Ray tasks in flight.
+        workers: local processes (default: the CPUs this process may use), or Ray tasks in flight.
         ray_address: None for the local pool; ``"local"`` or a cluster address for Ray.
         info: stored in the index (what built it).
+
+    An object whose task fails is reported and recorded under the index's ``"failed"`` (with
+    the error); the others go on, and at the end :class:`SynthesisFailed` is raised (a rerun
+    retries exactly the failed objects). Raises InvalidInputError before any work if the
+    options are invalid, or if ``out`` holds shards built with other options.
     """
     from equigrasp.hands import get_hand
+    from equigrasp.sim import get_preset
 
     get_hand(hand_name)  # unknown names fail here, before any worker starts
+    get_preset(judge)
+    if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
+        raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1, got {max_rounds}, {target_passed}")
+    if workers is not None and int(workers) < 1:
+        raise InvalidInputError(f"workers must be >= 1, got {workers}")
     ids = select_objects(objects)
+    _check_ids(ids)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in (out / "shards").glob(".*.tmp"):  # left by a killed writer: never a finished shard
-        stale.unlink(missing_ok=True)
-    done = finished_objects(out)
-    todo = [i for i in ids if i not in done]
     meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge,
             "target_passed": target_passed, "max_rounds": max_rounds,
             "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
-    write_index(out, meta)
-    if not (out / "splits.json").exists():  # object-level splits fixed before any object is made
-        from equigrasp.data.dataset import make_splits, save_splits
-
-        save_splits(out, make_splits(ids, seed=seed))
     stream = sys.stderr if stream is None else stream
-    print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
-          f"{len(todo)} to go -> {out}", file=stream)
-    args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds)
-    progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
-    if ray_address is not None:
-        _run_ray(todo, args, ray_address, workers, progress, out, stream)
-    else:
-        _run_pool(todo, args, workers or os.cpu_count() or 1, progress, out, stream)
-    return write_index(out)
+    with _folder_lock(out):
+        _check_resume(out, meta)
+        for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
+            stale.unlink(missing_ok=True)
+        done = finished_objects(out)
+        todo = [i for i in ids if i not in done]
+        write_index(out, meta)
+        _write_splits(out, ids, seed)
+        print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
+              f"{len(todo)} to go -> {out}", file=stream)
+        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds)
+        progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
+        failed: dict[str, str] = {}
+        if ray_address is not None:
+            _run_ray(todo, args, ray_address, workers, progress, out, stream, failed)
+        else:
+            _run_pool(todo, args, workers or _usable_cpus(), progress, out, stream, failed)
+        index = write_index(out, meta | {"failed": failed})
+    if failed:
+        raise SynthesisFailed(f"{len(failed)} of {len(todo)} objects failed ({', '.join(sorted(failed))}); "
+                              f"see index.json 'failed' for the errors; rerun the same command to retry them")
+    return index
+
+
+class SynthesisFailed(EquigraspError):
+    """Some objects of a run failed (the others were written); the message names them."""
+
+
+def _check_ids(ids: list[str]) -> None:
+    """Built-in ids must exist; two ids must not share a shard file name."""
+    for object_id in ids:
+        set_name, _, key = object_id.partition("/")
+        if set_name in OBJECT_SETS and key not in OBJECT_SETS[set_name].keys:
+            raise UnknownNameError(f"no object {object_id!r} in set {set_name!r}; "
+                                   f"see `equigrasp objects --set {set_name}`")
+        if set_name not in OBJECT_SETS:
+            raise UnknownNameError(f"object {object_id!r}: unknown set {set_name!r}; sets: {', '.join(OBJECT_SETS)}")
+    stems: dict[str, str] = {}
+    for object_id in ids:
+        other = stems.setdefault(shard_stem(object_id).lower(), object_id)
+        if other != object_id:
+            raise InvalidInputError(f"objects {other!r} and {object_id!r} would share one shard file")
+
+
+def _check_resume(out: Path, meta: dict) -> None:
+    if not (out / "index.json").exists():
+        return
+    old = load_index(out).get("info", {})
+    if not finished_objects(out):
+        return
+    changed = [k for k in _BUILD_KEYS if k in old and old[k] != meta[k]]
+    if changed:
+        raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: "
+                                f"{', '.join(f'{k}={old[k]!r}' for k in changed if k != 'synthesis')}); "
+                                "rerun with the same options, or choose a new --out")
+
+
+def _write_splits(out: Path, ids: list[str], seed: int) -> None:
+    """Object-level splits, fixed before the first object is made; a later run must not add objects."""
+    from equigrasp.data.dataset import load_splits, make_splits, save_splits
+
+    if not (out / "splits.json").exists():
+        save_splits(out, make_splits(ids, seed=seed))
+        return
+    known = {i for split in load_splits(out).values() for i in split}
+    extra = sorted(set(ids) - known)
+    if extra:
+        raise InvalidInputError(f"{out}/splits.json does not hold {len(extra)} of the requested objects "
+                                f"({', '.join(extra[:3])}...); build new objects into a new --out")
+
+
+@contextlib.contextmanager
+def _folder_lock(out: Path):
+    import fcntl
+
+    with open(out / ".synth.lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InvalidInputError(f"another `equigrasp synth` is writing into {out}; wait for it or "
+                                    "choose a new --out") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
+    if not shard_path(out, entry["object_id"]).is_file():
+        raise InvalidInputError(f"the shard of {entry['object_id']} was written where this process cannot "
+                                f"see it: {out} must be on a filesystem shared by every Ray node")
     write_index(out)
     progress()
     print(f"  {entry['object_id']}: {entry['passed']}/{entry['grasps']} passed ({entry['seconds']:.0f} s); "
           f"{progress.line()}", file=stream, flush=True)
 
 
-def _run_pool(todo: list[str], args: tuple, workers: int, progress: Progress, out: Path, stream) -> None:
+def _fail(object_id: str, exc: BaseException, failed: dict, progress: Progress, stream) -> None:
+    failed[object_id] = f"{type(exc).__name__}: {exc}"
+    progress()
+    print(f"  {object_id}: FAILED ({failed[object_id]}); {progress.line()}", file=stream, flush=True)
+
+
+def _run_pool(todo: list[str], args: tuple, workers: int, progress: Progress, out: Path, stream,
+              failed: dict) -> None:
     if not todo:
         return
     if workers == 1:
-        for object_id in todo:
-            _report(synthesise_object(args[0], object_id, *args[1:]), progress, out, stream)
+        import torch
+
+        threads = torch.get_num_threads()
+        try:
+            for object_id in todo:
+                try:
+                    entry = synthesise_object(args[0], object_id, *args[1:])
+                except Exception as exc:  # noqa: BLE001 - recorded per object, the run goes on
+                    _fail(object_id, exc, failed, progress, stream)
+                    continue
+                _report(entry, progress, out, stream)
+        finally:
+            torch.set_num_threads(threads)
         return
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")  # spawned workers inherit it: one thread each
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn")) as pool:
-        pending = {pool.submit(synthesise_object, args[0], object_id, *args[1:]) for object_id in todo}
+        pending = {pool.submit(synthesise_object, args[0], object_id, *args[1:]): object_id for object_id in todo}
         while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
-                _report(future.result(), progress, out, stream)
+                object_id = pending.pop(future)
+                try:
+                    entry = future.result()
+                except Exception as exc:  # noqa: BLE001
+                    _fail(object_id, exc, failed, progress, stream)
+                    continue
+                _report(entry, progress, out, stream)
 
 
 def _run_ray(todo: list[str], args: tuple, address: str, workers: int | None, progress: Progress,
-             out: Path, stream) -> None:
+             out: Path, stream, failed: dict) -> None:
     from equigrasp.sim.pool import require_ray
 
     ray = require_ray()
@@ -178,11 +309,18 @@ def _run_ray(todo: list[str], args: tuple, address: str, workers: int | None, pr
         ray.init(address=None if address == "local" else address, include_dashboard=False,
                  logging_level="ERROR")
     remote = ray.remote(num_cpus=1)(synthesise_object)
-    queue, pending = list(todo), []
+    queue, pending = list(todo), {}
     limit = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
     while queue or pending:
         while queue and len(pending) < limit:
-            pending.append(remote.remote(args[0], queue.pop(0), *args[1:]))
-        done, pending = ray.wait(pending, num_returns=1)
+            object_id = queue.pop(0)
+            pending[remote.remote(args[0], object_id, *args[1:])] = object_id
+        done, _ = ray.wait(list(pending), num_returns=1)
         for ref in done:
-            _report(ray.get(ref), progress, out, stream)
+            object_id = pending.pop(ref)
+            try:
+                entry = ray.get(ref)
+            except Exception as exc:  # noqa: BLE001
+                _fail(object_id, exc, failed, progress, stream)
+                continue
+            _report(entry, progress, out, stream)
