@@ -21,7 +21,7 @@ def dataset_stats(root: str | Path) -> dict:
     root = Path(root)
     index = load_index(root)
     splits = _splits(root)
-    rows, passing_penetration = [], []
+    rows, passing_penetration, judged = [], [], []
     for object_id, path in sorted(finished_objects(root).items()):  # the shards, not a stale index
         shard = read_shard(path, validate=False)
         ok = shard.success
@@ -29,6 +29,7 @@ def dataset_stats(root: str | Path) -> dict:
         m = shard.metrics
         if "penetration" in m:
             passing_penetration.append(m["penetration"][ok])
+        judged += [np.asarray(v) for k, v in m.items() if k.startswith("judge_")]
         rows.append({
             "object_id": object_id, "split": splits.get(object_id, "-"), "candidates": len(ok),
             "passed": int(ok.sum()),
@@ -49,6 +50,7 @@ def dataset_stats(root: str | Path) -> dict:
             "pass_rate": passed / candidates if candidates else math.nan,
             "penetration_mm": 1000 * float(all_pen.mean()) if len(all_pen) else math.nan,
             "core_seconds": float(np.nansum([r["core_seconds"] for r in rows])),
+            "shared_judge_pass_rate": float(np.concatenate(judged).mean()) if judged else None,
             "split_counts": {s: sum(1 for r in rows if r["split"] == s) for s in ("train", "val", "test")}}
 
 
@@ -68,8 +70,10 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
              + (f", {wall_seconds / 3600:.2f} h wall" if wall_seconds else "") + ".", "",
              f"Splits (object level, `splits.json`): train {s['split_counts']['train']}, "
              f"val {s['split_counts']['val']}, test {s['split_counts']['test']} objects.", "",
-             f"Passing grasps: mean penetration {s['penetration_mm']:.2f} mm (deepest hand surface point "
-             "inside the exact object mesh, the metric of `equigrasp eval`).", ""]
+             f"Passing grasps: mean penetration {s['penetration_mm']:.2f} mm ({_penetration_name(info)}).", ""]
+    if s["shared_judge_pass_rate"] is not None:
+        lines += [f"The shared judge (`{info.get('judge', 'default')}` shake test) passes "
+                  f"{100 * s['shared_judge_pass_rate']:.1f} % of all candidates (metric `judge_*`).", ""]
     if notes:
         lines += [notes, ""]
     lines += ["| object | split | candidates | passed | pen. mean / max (mm) | Q1 > 0 | joint std (rad) "
@@ -96,6 +100,12 @@ def _test_name(info: dict) -> str:
         return ("the gravity-on lift-and-shake test (`equigrasp.sim.lift`; the shared judge's verdict is "
                 f"metric `judge_{info.get('judge', 'default')}`)")
     return f"the `{info.get('judge', 'default')}` shake test"
+
+
+def _penetration_name(info: dict) -> str:
+    if info.get("hand") == "panda":
+        return "hand-object penetration in the open pregrasp pose, the antipodal sampler's collision check"
+    return "deepest hand surface point inside the exact object mesh, the metric of `equigrasp eval`"
 
 
 def _splits(root: Path) -> dict[str, str]:
