@@ -12,7 +12,7 @@
 4. the hand is placed with its closing axis along p1 -> p2 (first finger on p1), its approach at
    ``approach_samples`` angles about that axis (evenly spaced from a random phase per pair),
    and the pair's midpoint on the pad centre moved by a depth drawn from ``depth_range`` toward
-   the palm (pad geometry from the hand's collision primitives: :func:`~equigrasp.sim.lift.pad_geometry`);
+   the palm (pad geometry from the hand's collision primitives: :func:`~equigrasp.hands.parallel_jaw.pad_geometry`);
 5. open-pose collision check: the penetration is the larger of the deepest object surface
    sample inside the hand primitives (hand SDF) and the deepest hand-primitive surface sample
    inside the object (object SDF); candidates deeper than ``max_penetration`` are dropped.
