@@ -115,7 +115,7 @@ def _synth(args: argparse.Namespace) -> int:
                           info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     grasps, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
-    print(f"{len(index['objects'])} objects, {passed}/{grasps} candidates passed the judge -> {args.out}")
+    print(f"{len(index['objects'])} objects, {passed}/{grasps} candidates labelled successful -> {args.out}")
     return 0
 
 
@@ -125,7 +125,9 @@ def _card(args: argparse.Namespace) -> int:
     from equigrasp._io import atomic_write
     from equigrasp.data.card import dataset_card
 
-    text = dataset_card(args.dataset, args.name or Path(args.dataset).name)
+    notes = Path(args.notes).read_text().strip() if args.notes else ""
+    text = dataset_card(args.dataset, args.name or Path(args.dataset).name, wall_seconds=args.wall_seconds,
+                        notes=notes)
     if args.out is None:
         print(text, end="")
         return 0
@@ -200,6 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dataset", help="dataset folder (made by `equigrasp synth`)")
     p.add_argument("--name", default=None, help="title (default: the folder name)")
     p.add_argument("--out", default=None, help="Markdown file (default: print)")
+    p.add_argument("--wall-seconds", type=float, default=None, help="the build's wall time, to report")
+    p.add_argument("--notes", default=None, help="a Markdown file whose text is added to the card")
     p.set_defaults(run=_card)
 
     p = sub.add_parser("demo", help="load the default hand and object and draw them")
