@@ -277,8 +277,10 @@ def _nearest_culled(groups, T: torch.Tensor, points: torch.Tensor, max_distance:
 def _check_patches(patches: PointPatches, points: torch.Tensor, max_distance: float | None) -> None:
     if max_distance is None:
         raise InvalidInputError("patches need a max_distance (the culling bound); pass e.g. max_distance=0.0")
-    if points.shape[1] != len(patches) or patches.points.device != points.device or not torch.equal(
-            points, patches.points.to(points.dtype)[None].expand_as(points)):
+    shared = (points.stride(0) == 0 and points.stride()[1:] == patches.points.stride()  # patches.points, expanded
+              and points.dtype == patches.points.dtype and points.data_ptr() == patches.points.data_ptr())
+    if points.shape[1] != len(patches) or patches.points.device != points.device or not (shared or torch.equal(
+            points, patches.points.to(points.dtype)[None].expand_as(points))):
         raise InvalidInputError(f"with patches, every row of points_object must be the patches' own {len(patches)} "
                                 f"points (got {points.shape[1]} points that differ, or another device); build "
                                 "PointPatches from the cloud you query")

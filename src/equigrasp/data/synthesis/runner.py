@@ -156,10 +156,10 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
             "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
     stream = sys.stderr if stream is None else stream
     with _folder_lock(out):
-        _check_resume(out, meta)
+        done = finished_objects(out)
+        _check_resume(out, meta, done)
         for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
             stale.unlink(missing_ok=True)
-        done = finished_objects(out)
         todo = [i for i in ids if i not in done]
         write_index(out, meta)
         _write_splits(out, ids, seed)
@@ -199,12 +199,10 @@ def _check_ids(ids: list[str]) -> None:
             raise InvalidInputError(f"objects {other!r} and {object_id!r} would share one shard file")
 
 
-def _check_resume(out: Path, meta: dict) -> None:
-    if not (out / "index.json").exists():
+def _check_resume(out: Path, meta: dict, done: dict) -> None:
+    if not done or not (out / "index.json").exists():
         return
     old = load_index(out).get("info", {})
-    if not finished_objects(out):
-        return
     changed = [k for k in _BUILD_KEYS if k in old and old[k] != meta[k]]
     if changed:
         raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: "
@@ -259,10 +257,17 @@ def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
           f"{progress.line()}", file=stream, flush=True)
 
 
-def _fail(object_id: str, exc: BaseException, failed: dict, progress: Progress, stream) -> None:
-    failed[object_id] = f"{type(exc).__name__}: {exc}"
-    progress()
-    print(f"  {object_id}: FAILED ({failed[object_id]}); {progress.line()}", file=stream, flush=True)
+def _settle(object_id: str, result, progress: Progress, out: Path, stream, failed: dict) -> None:
+    """Report one object's task: ``result()`` gives its index entry or raises its error, which is
+    recorded in ``failed`` (the run goes on)."""
+    try:
+        entry = result()
+    except Exception as exc:  # noqa: BLE001 - recorded per object, the run goes on
+        failed[object_id] = f"{type(exc).__name__}: {exc}"
+        progress()
+        print(f"  {object_id}: FAILED ({failed[object_id]}); {progress.line()}", file=stream, flush=True)
+        return
+    _report(entry, progress, out, stream)
 
 
 def _run_pool(todo: list[str], args: tuple, workers: int, progress: Progress, out: Path, stream,
@@ -275,12 +280,8 @@ def _run_pool(todo: list[str], args: tuple, workers: int, progress: Progress, ou
         threads = torch.get_num_threads()
         try:
             for object_id in todo:
-                try:
-                    entry = synthesise_object(args[0], object_id, *args[1:])
-                except Exception as exc:  # noqa: BLE001 - recorded per object, the run goes on
-                    _fail(object_id, exc, failed, progress, stream)
-                    continue
-                _report(entry, progress, out, stream)
+                _settle(object_id, lambda i=object_id: synthesise_object(args[0], i, *args[1:]), progress, out,
+                        stream, failed)
         finally:
             torch.set_num_threads(threads)
         return
@@ -291,13 +292,7 @@ def _run_pool(todo: list[str], args: tuple, workers: int, progress: Progress, ou
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
-                object_id = pending.pop(future)
-                try:
-                    entry = future.result()
-                except Exception as exc:  # noqa: BLE001
-                    _fail(object_id, exc, failed, progress, stream)
-                    continue
-                _report(entry, progress, out, stream)
+                _settle(pending.pop(future), future.result, progress, out, stream, failed)
 
 
 def _run_ray(todo: list[str], args: tuple, address: str, workers: int | None, progress: Progress,
@@ -317,10 +312,4 @@ def _run_ray(todo: list[str], args: tuple, address: str, workers: int | None, pr
             pending[remote.remote(args[0], object_id, *args[1:])] = object_id
         done, _ = ray.wait(list(pending), num_returns=1)
         for ref in done:
-            object_id = pending.pop(ref)
-            try:
-                entry = ray.get(ref)
-            except Exception as exc:  # noqa: BLE001
-                _fail(object_id, exc, failed, progress, stream)
-                continue
-            _report(entry, progress, out, stream)
+            _settle(pending.pop(ref), lambda r=ref: ray.get(r), progress, out, stream, failed)
