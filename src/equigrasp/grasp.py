@@ -219,10 +219,8 @@ class Grasp:
         f.attrs["units"] = UNITS
         if self.object_id is not None:
             f.attrs["object_id"] = self.object_id
-        filters = {"compression": "gzip", "shuffle": True} if compress else {}
         for name, value in self._tensors().items():
-            data = value.detach().cpu().numpy().astype(np.float32)
-            f.create_dataset(name, data=data, **(filters if data.size else {}))
+            write_float32(f, name, value.detach().cpu().numpy(), compress=compress)
 
     @staticmethod
     def load(path: str | os.PathLike, *, validate: bool = True) -> Grasp:
@@ -231,6 +229,14 @@ class Grasp:
         the hand's order. With ``validate`` (default) values must be finite, rotations
         orthonormal and joints within the hand's limits; ``validate=False`` only checks shapes."""
         return _load(Path(path), validate)
+
+
+def write_float32(group, name: str, data, *, compress: bool = False) -> None:
+    """``group[name] = data`` as float32 (an h5py group); ``compress``: HDF5's shuffle + gzip
+    filters (left off for empty arrays, which HDF5 cannot chunk)."""
+    data = np.asarray(data, dtype=np.float32)
+    filters = {"compression": "gzip", "shuffle": True} if compress and data.size else {}
+    group.create_dataset(name, data=data, **filters)
 
 
 def _load(path: Path, validate: bool) -> Grasp:

@@ -30,7 +30,7 @@ import numpy as np
 
 from equigrasp._io import atomic_path, atomic_write
 from equigrasp.errors import InvalidInputError, require
-from equigrasp.grasp import Grasp
+from equigrasp.grasp import Grasp, write_float32
 
 INDEX_FORMAT = "equigrasp-dataset"
 INDEX_VERSION = 1
@@ -95,8 +95,7 @@ def write_shard(path: str | os.PathLike, shard: Shard) -> Path:
         labels.create_dataset("reason", data=np.array(shard.reason, dtype=h5py.string_dtype()))
         metrics = f.create_group("metrics")
         for name, value in shard.metrics.items():
-            data = np.asarray(value, dtype=np.float32)
-            metrics.create_dataset(name, data=data, **({"compression": "gzip", "shuffle": True} if data.size else {}))
+            write_float32(metrics, name, value, compress=True)
     return path
 
 
