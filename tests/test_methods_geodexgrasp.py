@@ -20,7 +20,7 @@ from equigrasp.methods.geodexgrasp.train import (
     pretrain,
     train_geodexgrasp,
 )
-from equigrasp.methods.training import TrainConfig, read_log
+from equigrasp.methods.training import TrainConfig, load_best, read_best, read_log
 from equigrasp.models.pretrain import PretrainConfig
 
 ENCODER = {"vn": {"latent_dim": 8, "out_dim": 16, "num_layers": 1, "num_heads": 2, "knn": 8}, "min_points": 16}
@@ -204,6 +204,24 @@ def test_pretrain_then_train_with_a_frozen_encoder_and_resume(data, tmp_path):
     with pytest.raises(InvalidInputError, match="later stage"):  # joint already started from pose's 3 steps
         train_geodexgrasp(data, tmp_path / "run", tiny(), train, steps | {"pose": 5}, encoder=tmp_path / "enc",
                           log=None)
+
+
+def test_each_stage_ends_on_its_best_validation_step(data, tmp_path):
+    train = TrainConfig(steps=1, batch_size=4, log_every=1, checkpoint_every=1, lr=0.05)
+    steps = {"rotation": 3, "pose": 3}
+    model = train_geodexgrasp(data, tmp_path / "run", tiny(), train, steps, log=None)
+    for stage in steps:
+        log = read_log(tmp_path / "run" / stage / "log.csv")
+        values = dict(log["val/loss"])
+        assert sorted(values) == [1, 2, 3]
+        best = read_best(tmp_path / "run" / stage)
+        assert best["step"] == min(values, key=values.get)
+    kept = GeoDexGrasp(tiny())
+    load_best(tmp_path / "run" / "pose", kept)
+    torch.testing.assert_close(model.state_dict(), kept.state_dict(), rtol=0, atol=0)
+    plain = train_geodexgrasp(data, tmp_path / "plain", tiny(), train, steps, val_split=None, log=None)
+    assert not any(k.startswith("val/") for k in read_log(tmp_path / "plain" / "pose" / "log.csv"))
+    assert read_best(tmp_path / "plain" / "pose") is None and plain is not None
 
 
 def test_cli_trains_a_tiny_model(data, tmp_path, capsys):

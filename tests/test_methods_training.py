@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from equigrasp.errors import InvalidInputError
-from equigrasp.methods.training import TrainConfig, fit, load_checkpoint, read_log
+from equigrasp.methods.training import TrainConfig, fit, load_best, load_checkpoint, read_best, read_log
 
 
 class Toy(torch.nn.Module):
@@ -92,6 +92,46 @@ def test_bad_checkpoint_and_bad_config_are_clear_errors(tmp_path):
             TrainConfig(**bad)
     with pytest.raises(InvalidInputError, match="fewer than one batch"):
         fit(Toy(), toy_data(4), TrainConfig(batch_size=8), tmp_path / "x", collate_fn=collate, log=None)
+
+
+def selected(out, steps):
+    """A run validated on a target that the training data moves away from after a few steps:
+    the best weights are those of an early checkpoint, not the last."""
+    torch.manual_seed(123)
+    model = Toy()
+    x = torch.randn(16, 3, generator=torch.Generator().manual_seed(5))
+    target = model.linear(x).detach() + 0.05  # near the initial weights: training moves away from it
+
+    def validate():
+        return {"mse": float(((model.linear(x) - target) ** 2).mean().detach()), "calls": 1.0}
+
+    config = TrainConfig(steps=steps, batch_size=8, lr=0.05, log_every=1, checkpoint_every=2)
+    fit(model, toy_data(), config, out, collate_fn=collate, log=None, validate=validate, select="mse")
+    return model, validate
+
+
+def test_validation_keeps_the_best_checkpoint_and_a_resumed_run_keeps_the_same(tmp_path):
+    model, validate = selected(tmp_path / "whole", 12)
+    log = read_log(tmp_path / "whole" / "log.csv")
+    assert [s for s, _ in log["val/mse"]] == [2, 4, 6, 8, 10, 12]
+    values = dict(log["val/mse"])
+    best = read_best(tmp_path / "whole")
+    assert best["name"] == "mse" and best["step"] == min(values, key=values.get) and best["step"] < 12
+    last = validate()["mse"]
+    assert load_best(tmp_path / "whole", model) == best
+    assert validate()["mse"] == pytest.approx(best["value"], rel=1e-5) and best["value"] < last
+    selected(tmp_path / "split", 6)
+    resumed, _ = selected(tmp_path / "split", 12)
+    assert read_best(tmp_path / "split") == best
+    load_best(tmp_path / "split", resumed)
+    torch.testing.assert_close(resumed.state_dict(), model.state_dict(), rtol=0, atol=0)
+    assert load_best(tmp_path / "nothing", Toy()) is None
+    with pytest.raises(InvalidInputError, match="select needs"):
+        fit(Toy(), toy_data(), TrainConfig(steps=1, batch_size=8), tmp_path / "y", collate_fn=collate, log=None,
+            select="mse")
+    with pytest.raises(InvalidInputError, match="not among the validation terms"):
+        fit(Toy(), toy_data(), TrainConfig(steps=1, batch_size=8), tmp_path / "z", collate_fn=collate, log=None,
+            validate=lambda: {"a": 1.0}, select="mse")
 
 
 def test_lr_schedule_steps_down_to_its_floor():

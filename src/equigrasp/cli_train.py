@@ -78,7 +78,7 @@ def _train(args: argparse.Namespace) -> int:
     config = GeoDexGraspConfig.from_dict(overrides)
     steps = {"rotation": args.steps_rotation, "pose": args.steps_pose, "joint": args.steps_joint}
     model = train_geodexgrasp(args.data, args.out, config, _train_config(args, max(steps.values())), steps,
-                              encoder=args.encoder)
+                              encoder=args.encoder, val_split=None if args.val_split == "none" else args.val_split)
     params = sum(p.numel() for p in model.parameters())
     print(f"wrote {args.out}/model ({params:,} parameters)")
     return 0
@@ -120,6 +120,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--steps-rotation", type=int, default=1000, help="stage 2 (IPDF) steps (1000)")
     p.add_argument("--steps-pose", type=int, default=1000, help="stage 3 (diffusion) steps (1000)")
     p.add_argument("--steps-joint", type=int, default=0, help="joint fine-tuning steps (0)")
+    p.add_argument("--val-split", default="val",
+                   help="split whose loss is checked at every checkpoint; each stage keeps its best weights "
+                        "('none': keep the last step) (val)")
     _common(p, steps=False)
     p.set_defaults(run=_train)
 

@@ -16,6 +16,10 @@
   it is written, so a run killed at any moment resumes from its last checkpoint. No pickle.
 * **Log** ``OUT/log.csv``: long format ``step,epoch,name,value`` (loss terms, ``lr``,
   ``seconds``); a resumed run drops rows past its checkpoint first.
+* **Model selection** (optional): ``validate()`` -> terms, run at every checkpoint (rank 0),
+  logged as ``val/NAME``; with ``select=NAME`` the weights with the lowest value so far are kept
+  in ``OUT/best/model.safetensors`` (``OUT/best/best.json`` names the step), written before the
+  checkpoint so a resumed run recomputes nothing it skipped. :func:`load_best` reads them back.
 * **DDP**: launched by ``torchrun`` (``WORLD_SIZE`` > 1), the process group is gloo on CPU,
   gradients are averaged by :class:`~torch.nn.parallel.DistributedDataParallel`, rank 0 writes
   the log and checkpoints.
@@ -39,6 +43,7 @@ from equigrasp._io import atomic_path, atomic_write
 from equigrasp.errors import InvalidInputError, require
 
 LATEST = "latest.json"
+BEST = "best"
 
 
 @dataclass(frozen=True)
@@ -90,7 +95,8 @@ class TrainConfig:
 
 def fit(model: torch.nn.Module, dataset, config: TrainConfig, out: str | os.PathLike, *,
         collate_fn: Callable, parameters: Iterable[torch.nn.Parameter] | None = None,
-        log: Callable[[str], None] | None = print, batch_extra: dict | None = None) -> dict[str, float]:
+        log: Callable[[str], None] | None = print, batch_extra: dict | None = None,
+        validate: Callable[[], dict[str, float]] | None = None, select: str | None = None) -> dict[str, float]:
     """Train ``model`` on ``dataset`` until ``config.steps``, resuming from ``out`` if it holds a
     checkpoint; returns the last logged terms.
 
@@ -99,7 +105,11 @@ def fit(model: torch.nn.Module, dataset, config: TrainConfig, out: str | os.Path
         log: called with one progress line every ``log_every`` steps (rank 0 only); None: silent.
         batch_extra: added to every batch (e.g. ``{"stage": "rotation"}``). The trainer also
             adds ``generator`` and ``step`` (0-based).
+        validate: called (model in eval mode, no grad) at every checkpoint; returns terms to log
+            as ``val/NAME``. It must be deterministic (fixed items and seeds).
+        select: a key of ``validate``'s terms (lower is better): keep the best weights in ``OUT/best``.
     """
+    require(select is None or validate is not None, "select needs a validate function")
     rank, world = _distributed()
     out = Path(out)
     n = len(dataset)
@@ -153,10 +163,49 @@ def fit(model: torch.nn.Module, dataset, config: TrainConfig, out: str | os.Path
                 log(f"step {done}/{config.steps} epoch {epoch} " + " ".join(f"{k} {v:.4g}" for k, v in logs.items()))
             tick, last_logged = time.perf_counter(), done
         if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
+            if validate is not None:
+                _validate(out, model, validate, select, done, epoch, log)
             save_checkpoint(out, model, optimizer, done)
     if world > 1:
         torch.distributed.barrier()
     return logs
+
+
+def _validate(out: Path, model: torch.nn.Module, validate: Callable, select: str | None, step: int, epoch: int,
+              log: Callable[[str], None] | None) -> None:
+    model.eval()
+    with torch.no_grad():
+        terms = validate()
+    require(select is None or select in terms, f"select={select!r} is not among the validation terms {sorted(terms)}")
+    _append_log(out / "log.csv", step, epoch, {f"val/{k}": v for k, v in terms.items()})
+    if log is not None:
+        log(f"step {step} validation " + " ".join(f"{k} {v:.4g}" for k, v in terms.items()))
+    if select is None:
+        return
+    value = float(terms[select])
+    best = read_best(out)
+    if best is None or value < best["value"]:
+        folder = out / BEST
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(folder / "model.safetensors") as tmp:
+            save_file(_contiguous(model.state_dict()), str(tmp), metadata={"step": str(step)})
+        with atomic_write(folder / "best.json", "w") as f:
+            json.dump({"step": step, "name": select, "value": value}, f)
+
+
+def read_best(out: str | os.PathLike) -> dict | None:
+    """``{"step", "name", "value"}`` of the weights in ``out/best``, None when there are none."""
+    path = Path(out) / BEST / "best.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def load_best(out: str | os.PathLike, model: torch.nn.Module) -> dict | None:
+    """Load the selected weights of a :func:`fit` run with ``select`` into ``model``; returns
+    :func:`read_best`'s record, or None (model untouched) when the run kept none."""
+    best = read_best(out)
+    if best is not None:
+        model.load_state_dict(load_file(str(Path(out) / BEST / "model.safetensors")))
+    return best
 
 
 # What a resumed run may change: how long it runs and how often it reports.

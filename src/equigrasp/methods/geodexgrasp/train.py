@@ -26,7 +26,7 @@ from equigrasp.errors import InvalidInputError, require
 from equigrasp.geometry.so3 import random_rotation
 from equigrasp.methods.geodexgrasp.config import GeoDexGraspConfig
 from equigrasp.methods.geodexgrasp.model import STAGES, GeoDexGrasp
-from equigrasp.methods.training import TrainConfig, fit
+from equigrasp.methods.training import TrainConfig, fit, load_best
 from equigrasp.models.pretrain import DisentangledPretrainer, PretrainConfig
 from equigrasp.models.sim3 import SIM3Encoder, Sim3EncoderConfig, Sim3Features
 
@@ -123,14 +123,22 @@ def dataset_first_index(dataset, object_id: str) -> int:
     raise InvalidInputError(f"object {object_id!r} is not in the dataset")
 
 
+VAL_ITEMS = 256  # validation grasps per check (a fixed, evenly spread subset of the split)
+
+
 def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: GeoDexGraspConfig,
                       train: TrainConfig, steps: dict[str, int], *, encoder: str | os.PathLike | None = None,
-                      log: Callable[[str], None] | None = print) -> GeoDexGrasp:
+                      val_split: str | None = "val", log: Callable[[str], None] | None = print) -> GeoDexGrasp:
     """Train on ``data``'s train split: stages in :data:`STAGES` order, ``steps[stage]`` each
     (0 skips one), then write ``out/model``.
 
     ``encoder``: a pre-trained encoder folder: loaded and frozen (features cached per object).
     Without it the encoder trains with every stage. Rerunning resumes every unfinished stage.
+
+    ``val_split``: at every checkpoint the stage's loss is measured on up to :data:`VAL_ITEMS`
+    grasps of this split (fixed items and noise) and logged as ``val/...``; each stage ends on
+    its lowest validation loss (early stopping by model selection; the next stage starts from
+    it). None, or a split without passed grasps: no validation, each stage ends on its last step.
     """
     from equigrasp.data.dataset import GraspDataset, collate_grasps
 
@@ -158,6 +166,7 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
             batch["features"] = cache(batch["object_id"])
         return batch
 
+    val_batches = _validation_batches(model, data, val_split, config, train.batch_size, frozen, log)
     stages = [s for s in STAGES if steps.get(s, 0) > 0 and not (config.coupled and s == "rotation")]
     _check_stage_order(out, stages, steps)
     for stage in stages:
@@ -165,12 +174,57 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
             log(f"stage {stage}: {steps[stage]} steps -> {out / stage}")
         # a stage-distinct seed: later stages do not replay an earlier stage's batches and noise
         stage_train = dataclasses.replace(train, steps=steps[stage], seed=train.seed + 1000 * STAGES.index(stage))
+        validate = None if val_batches is None else _validator(model, val_batches, stage)
         fit(model, dataset, stage_train, out / stage, collate_fn=collate,
             parameters=model.stage_parameters(stage, train_encoder=not frozen), log=log,
-            batch_extra={"stage": stage})
+            batch_extra={"stage": stage}, validate=validate, select=None if validate is None else "loss")
+        best = load_best(out / stage, model) if validate is not None else None
+        if best is not None and log is not None:
+            log(f"stage {stage}: kept step {best['step']} (validation loss {best['value']:.4g})")
     if _rank() == 0:
         model.save_pretrained(out / "model")
     return model
+
+
+def _validation_batches(model: GeoDexGrasp, data, split: str | None, config: GeoDexGraspConfig, batch_size: int,
+                        frozen: bool, log) -> list[dict] | None:
+    """Fixed validation batches (features attached when the encoder is frozen), or None."""
+    from equigrasp.data.dataset import GraspDataset, collate_grasps, load_splits
+
+    if split is None:
+        return None
+    if split not in load_splits(data):
+        if log is not None:
+            log(f"{data} has no split {split!r} (it has {sorted(load_splits(data))}): training without validation")
+        return None
+    try:
+        dataset = GraspDataset(data, split, num_points=config.num_points, passed_only=True)
+    except InvalidInputError:
+        if log is not None:
+            log(f"no passed grasps in split {split!r}: training without validation")
+        return None
+    count = min(VAL_ITEMS, len(dataset))
+    index = torch.linspace(0, len(dataset) - 1, count).round().long().tolist()
+    cache = FeatureCache(model, dataset) if frozen else None
+    batches = []
+    for start in range(0, count, batch_size):
+        batch = collate_grasps([dataset[i] for i in index[start:start + batch_size]])
+        if cache is not None:
+            batch["features"] = cache(batch["object_id"])
+        batches.append(batch)
+    return batches
+
+
+def _validator(model: GeoDexGrasp, batches: list[dict], stage: str) -> Callable[[], dict[str, float]]:
+    """Mean loss terms of ``stage`` over ``batches``, each with its own fixed noise seed."""
+    def validate() -> dict[str, float]:
+        sums: dict[str, float] = {}
+        for k, batch in enumerate(batches):
+            loss, terms = model.loss({**batch, "stage": stage, "generator": torch.Generator().manual_seed(k)})
+            for name, value in {"loss": float(loss), **terms}.items():
+                sums[name] = sums.get(name, 0.0) + value
+        return {name: value / len(batches) for name, value in sums.items()}
+    return validate
 
 
 def _rank() -> int:
