@@ -11,6 +11,10 @@ One step, for all B grasps of one object at once:
    keep their old pose, contacts, energy and gradient.
 
 Every random draw comes from the caller's ``torch.Generator``.
+
+``synthesise(..., start=grasps)`` starts from given grasps instead of DexGraspNet's
+initialisation (refining a learned model's samples, :mod:`equigrasp.methods.refine`); each then
+starts with the M contact candidates nearest to the object surface.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from equigrasp.data.synthesis.energy import (
     total_energy,
 )
 from equigrasp.data.synthesis.init import initial_poses
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require
 from equigrasp.geometry.so3 import (
     exp,
     log,
@@ -36,6 +40,7 @@ from equigrasp.geometry.so3 import (
     require_generator,
     rot6d_to_matrix,
 )
+from equigrasp.grasp import Grasp
 from equigrasp.hands.model import HandModel
 from equigrasp.objects.model import ObjectModel
 
@@ -136,15 +141,32 @@ def evaluate(problem: SynthesisProblem, x: torch.Tensor, contact_index: torch.Te
 
 
 def initial_state(problem: SynthesisProblem, generator: torch.Generator, dtype: torch.dtype = torch.float32,
-                  timings: dict[str, float] | None = None) -> SynthesisState:
-    """Initial poses (:func:`~equigrasp.data.synthesis.init.initial_poses`), uniform contacts, energy."""
+                  timings: dict[str, float] | None = None, start: Grasp | None = None) -> SynthesisState:
+    """Initial poses (:func:`~equigrasp.data.synthesis.init.initial_poses`) with uniform contacts,
+    or the grasps ``start`` with their nearest contacts; energy and gradient there."""
     cfg = problem.config
-    rotation, translation, joints = initial_poses(problem.hand, problem.obj, cfg, generator)
-    x = encode(rotation, translation, joints, cfg).to(dtype)
     num_candidates = problem.hand.contact_link_index.shape[0]
-    contact_index = torch.randint(num_candidates, (cfg.batch_size, cfg.num_contacts), generator=generator)
+    if start is None:
+        rotation, translation, joints = initial_poses(problem.hand, problem.obj, cfg, generator)
+        contact_index = torch.randint(num_candidates, (cfg.batch_size, cfg.num_contacts), generator=generator)
+    else:
+        rotation, translation, joints = (v.double() for v in (start.rotation, start.translation, start.joints))
+        contact_index = nearest_contacts(problem, rotation, translation, joints)
+    x = encode(rotation, translation, joints, cfg).to(dtype)
     terms, energy, grad = evaluate(problem, x, contact_index, timings)
     return SynthesisState(x, contact_index, terms, energy, grad, torch.zeros(x.shape[1], dtype=dtype))
+
+
+def nearest_contacts(problem: SynthesisProblem, rotation: torch.Tensor, translation: torch.Tensor,
+                     joints: torch.Tensor) -> torch.Tensor:
+    """(B, M) indices of the M contact candidates nearest to the object surface per grasp."""
+    require(problem.config.num_contacts <= problem.hand.contact_link_index.shape[0],
+            f"num_contacts ({problem.config.num_contacts}) exceeds the hand's contact candidates")
+    with torch.no_grad():
+        candidates, _ = problem.hand.pose(rotation, translation, joints).contact_candidates()
+        closest, _ = problem.obj.closest_points(candidates)
+        distance = (candidates - closest.to(candidates)).norm(dim=-1)
+    return distance.topk(problem.config.num_contacts, dim=1, largest=False).indices
 
 
 def anneal_step(problem: SynthesisProblem, state: SynthesisState, step: int, generator: torch.Generator,
@@ -167,24 +189,34 @@ def anneal_step(problem: SynthesisProblem, state: SynthesisState, step: int, gen
 
 
 def synthesise(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, *, generator: torch.Generator,
-               problem: SynthesisProblem | None = None, profile: bool = False) -> SynthesisResult:
+               problem: SynthesisProblem | None = None, profile: bool = False,
+               start: Grasp | None = None) -> SynthesisResult:
     """Run ``config.iterations`` annealing steps on ``config.batch_size`` grasps of one object.
 
     Args:
-        hand, obj: the hand and the object (object frame = the mesh frame).
+        hand, obj: the hand and the object (object frame = the mesh frame); ``obj`` may be a
+            :class:`~equigrasp.objects.cloud.CloudObject`.
         generator: the only source of randomness (object points, initial poses, contacts, acceptance).
         problem: a prebuilt :class:`SynthesisProblem` for this hand, object and config (else built here).
         profile: also return per-stage wall seconds (fk, contacts, each term, backward) in ``timings``.
+        start: ``config.batch_size`` grasps of ``hand`` (object frame) to start from instead of
+            the random initialisation.
     """
     require_generator(generator, "synthesise")
+    if start is not None:
+        require(isinstance(start, Grasp) and start.hand == hand.name and len(start) == config.batch_size,
+                f"start must be a Grasp of {config.batch_size} {hand.name!r} grasps (config.batch_size), got "
+                f"{type(start).__name__}" + (f" of {len(start)} {start.hand!r} grasps" if isinstance(start, Grasp)
+                                               else ""))
+        require(start.joint_names == tuple(hand.joint_names), f"start's joints are not in {hand.name!r}'s order")
     if problem is None:
         problem = SynthesisProblem.build(hand, obj, config, generator)
     elif problem.hand is not hand or problem.obj is not obj or problem.config != config:
         raise InvalidInputError("problem was built for another hand, object or config; build it with "
                                 "SynthesisProblem.build(hand, obj, config, generator)")
     timings: dict[str, float] | None = {} if profile else None
-    start = time.perf_counter()
-    state = initial_state(problem, generator, timings=timings)
+    began = time.perf_counter()
+    state = initial_state(problem, generator, timings=timings, start=start)
     log = {n: [state.terms[n].mean()] for n in TERM_NAMES} | {"total": [state.energy.mean()], "accept": []}
     for step in range(config.iterations):
         accept = anneal_step(problem, state, step, generator, timings)
@@ -192,7 +224,7 @@ def synthesise(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, *, ge
             log[n].append(state.terms[n].mean())
         log["total"].append(state.energy.mean())
         log["accept"].append(accept.float().mean())
-    seconds = time.perf_counter() - start
+    seconds = time.perf_counter() - began
     rotation, translation, joints = decode(state.x, config)
     return SynthesisResult(rotation, translation, joints, state.contact_index, state.terms, state.energy,
                            {n: torch.stack(v) for n, v in log.items()}, seconds, timings or {})

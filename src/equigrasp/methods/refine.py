@@ -1,0 +1,98 @@
+"""Refinement: a few steps of the synthesis energy on a generator's grasps, against the cloud.
+
+A learned model's grasps are near good ones but often hover a few millimetres off the surface
+or sink into it; the judge closes the fingers from where they are, so both fail. Refinement runs
+:func:`~equigrasp.data.synthesis.optimise.synthesise` from those grasps (``start=``) for a few
+dozen steps, on the same oriented cloud the model saw (:class:`~equigrasp.objects.cloud.CloudObject`:
+no mesh needed), with the DexGraspNet energy (force closure, contact distance, penetration, self
+penetration, joint limits) and a low annealing temperature, so it mostly descends. This is the
+field's test-time optimisation (DexGraspNet's and UniDexGrasp's learned baselines use one); the
+benchmark reports models with and without it.
+
+Refined grasps are no longer exactly equivariant: RMSProp scales each coordinate by its own
+running gradient size. ``bench/geodexgrasp_benchmark.py`` measures what that costs under
+rotations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from equigrasp.data.synthesis.config import SYNTHESIS_PRESETS, SynthesisConfig
+from equigrasp.data.synthesis.optimise import synthesise
+from equigrasp.errors import InvalidInputError, require
+from equigrasp.grasp import Grasp
+from equigrasp.methods.base import check_cloud
+from equigrasp.objects.cloud import CloudObject
+
+# The synthesiser's own "fast" schedule (DexGraspNet's weights and annealing curve at twice its
+# pace), stopped after 300 of its 1500 steps. On allegro-v1's test objects a small model's
+# grasps went from 2.3 % to 17.2 % success with it (16 per object; a lower starting temperature,
+# T0 = 1: 14.1 %; 100 steps: 10.2 %), while the synthesiser from its own initialisation reaches
+# 1.6 % in the same 300 steps: see BENCHMARKS.md.
+REFINE_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=300)
+
+
+def refine(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisConfig = REFINE_CONFIG, *,
+           generator: torch.Generator | None = None) -> Grasp:
+    """``grasps`` (object frame) after ``config.iterations`` synthesis steps against ``cloud``
+    ((N, 6) points + outward unit normals, the same frame); joints clipped into the limits."""
+    require(isinstance(grasps, Grasp) and grasps.hand == hand.name,
+            f"refine needs a Grasp of hand {hand.name!r}, got {getattr(grasps, 'hand', type(grasps).__name__)!r}")
+    cloud = check_cloud(cloud, "refine")
+    require(cloud.shape[1] == 6, "refine needs normals: give an (N, 6) cloud (points + outward unit normals)")
+    generator = torch.Generator().manual_seed(0) if generator is None else generator
+    obj = CloudObject(cloud, name=grasps.object_id or "cloud")
+    run = dataclasses.replace(config, batch_size=len(grasps),
+                              num_object_points=min(config.num_object_points, cloud.shape[0]))
+    result = synthesise(hand, obj, run, generator=generator, start=grasps)
+    limits = hand.joint_limits.to(result.joints.dtype)
+    joints = torch.minimum(torch.maximum(result.joints, limits[:, 0]), limits[:, 1])
+    return Grasp(hand.name, result.rotation.float(), result.translation.float(), joints.float(),
+                 tuple(hand.joint_names), object_id=grasps.object_id)
+
+
+class Refined:
+    """A :class:`~equigrasp.methods.base.GraspGenerator` whose samples are refined (:func:`refine`).
+
+    Args:
+        generator: the wrapped generator (e.g. a trained GeoDexGrasp).
+        config: the refinement's synthesis config (default :data:`REFINE_CONFIG`).
+        hand: a hand name or HandModel (default: the generator's ``config.hand``).
+    """
+
+    def __init__(self, generator, config: SynthesisConfig = REFINE_CONFIG, *, hand=None):
+        from equigrasp.hands import get_hand
+
+        require(hasattr(generator, "sample"), f"Refined wraps a grasp generator, got {type(generator).__name__}")
+        require(isinstance(config, SynthesisConfig), f"config must be a SynthesisConfig, got {type(config).__name__}")
+        if hand is None:
+            require(hasattr(getattr(generator, "config", None), "hand"),
+                    f"{type(generator).__name__} does not name its hand; pass hand=")
+            hand = generator.config.hand
+        self.generator, self.config = generator, config
+        self.hand = get_hand(hand) if isinstance(hand, str) else hand
+
+    def sample(self, cloud: torch.Tensor, n: int, *, generator: torch.Generator | None = None) -> Grasp:
+        """The wrapped generator's ``n`` grasps for ``cloud`` ((N, 6)), refined against it."""
+        generator = torch.Generator().manual_seed(0) if generator is None else generator
+        grasps = self.generator.sample(cloud, n, generator=generator)
+        return refine(grasps, cloud, self.hand, self.config, generator=generator)
+
+    def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        """The wrapped generator's loss (refinement has nothing to train)."""
+        return self.generator.loss(batch)
+
+    def save_pretrained(self, directory: str | os.PathLike) -> Path:
+        raise InvalidInputError("save the wrapped generator (Refined(...).generator.save_pretrained); "
+                                "refinement is a sampling option, not weights")
+
+    @classmethod
+    def from_pretrained(cls, directory: str | os.PathLike) -> Refined:
+        raise InvalidInputError("load the generator and wrap it: Refined(equigrasp.load(...))")
