@@ -5,19 +5,25 @@ objects (never trained on), judged by two presets.
         --model "GeoDexGrasp, DPM-Solver++ 10=runs/gdg/model:dpmsolver++:10" \
         --model "GeoDexGrasp, DDPM 100=runs/gdg/model:ddpm:100" \
         --model "coupled baseline=runs/coupled/model:dpmsolver++:10" \
-        --oracle --synth-matched-to 0 --rotations 10 --out runs/table
+        --model "GeoDexGrasp + 300 refinement steps=runs/gdg/model:dpmsolver++:10:300" \
+        --oracle --synth-matched-to 0 --synth-iterations 300 --rotations 10 --out runs/table
 
-Per row: success % under each preset, mean penetration (mm), joint std (rad), rotation
-diversity (deg), EMD to the split's reference grasps, grasps/s at batch 256 (encoder included,
+Per row: success % under each preset, mean penetration (mm), joint std (rad) and rotation
+diversity (deg) of the successful grasps and of all grasps, EMD to the split's reference grasps, grasps/s at batch 256 (encoder included,
 one cloud), parameters. ``--synth-matched-to K`` adds the synthesiser with, per object, the wall
 time model K took for its n grasps. ``--rotations T`` adds, for each model, the success rate
 under T random rotations of every object (sampled on the rotated cloud, mapped back, judged on
-the object: equigrasp.eval.equivariance). Writes ``table.md`` and ``table.json`` into ``--out``.
+the object: equigrasp.eval.equivariance). A fourth field in a model spec refines its grasps
+with that many synthesis steps against the cloud (equigrasp.methods.refine); ``--synth-iterations
+K`` adds the synthesiser from its own initialisation for the same schedule's first K steps (on
+the mesh), so refinement and plain synthesis compare at equal steps. Writes ``table.md`` and
+``table.json`` into ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -26,6 +32,7 @@ import torch
 
 from equigrasp._io import atomic_write
 from equigrasp.data.dataset import GraspDataset
+from equigrasp.eval.diversity import joint_std, rotation_diversity_deg
 from equigrasp.eval.equivariance import EquivarianceConfig, measure_equivariance
 from equigrasp.eval.evaluate import EvalConfig, evaluate
 from equigrasp.eval.shake import shake_judge
@@ -33,6 +40,7 @@ from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.methods.base import OracleGenerator
 from equigrasp.methods.geodexgrasp import GeoDexGrasp
+from equigrasp.methods.refine import REFINE_CONFIG, Refined
 from equigrasp.methods.synthesis import SynthesisGenerator
 from equigrasp.objects import load_object
 
@@ -42,16 +50,21 @@ class WithSampler:
 
     def __init__(self, model: GeoDexGrasp, sampler: str, steps: int):
         self.model, self.sampler, self.steps = model, sampler, steps
+        self.config = model.config
 
     def sample(self, cloud, n, *, generator=None):
         return self.model.sample(cloud, n, generator=generator, sampler=self.sampler, steps=self.steps)
 
 
-def parse_model(spec: str) -> tuple[str, WithSampler]:
+def parse_model(spec: str):
+    """``NAME=DIR[:sampler[:steps[:refine_steps]]]`` -> (name, generator, parameters, num_points)."""
     name, _, rest = spec.partition("=")
-    path, sampler, steps = (rest.split(":") + ["", ""])[:3]
+    path, sampler, steps, refine_steps = (rest.split(":") + ["", "", ""])[:4]
     model = GeoDexGrasp.from_pretrained(path)
-    return name, WithSampler(model, sampler or model.config.sampler, int(steps or model.config.sampler_steps))
+    source = WithSampler(model, sampler or model.config.sampler, int(steps or model.config.sampler_steps))
+    if refine_steps:
+        source = Refined(source, dataclasses.replace(REFINE_CONFIG, iterations=int(refine_steps)))
+    return name, source, sum(p.numel() for p in model.parameters()), model.config.num_points
 
 
 def cloud_of(obj, points: int, seed: int) -> torch.Tensor:
@@ -67,7 +80,10 @@ def rate(source, cloud: torch.Tensor, batch: int = 256) -> float:
 
 
 def judged(sets: dict[str, Grasp], references, presets, workers: int) -> dict:
-    row = {}
+    """Success under each preset; penetration, diversity of the successful grasps (the report's,
+    per object then averaged) and EMD under the first; diversity of all grasps per object."""
+    row = {"joint_std_all_rad": sum(joint_std(g.joints) for g in sets.values()) / len(sets),
+           "rotation_diversity_all_deg": sum(rotation_diversity_deg(g.rotation) for g in sets.values()) / len(sets)}
     for k, preset in enumerate(presets):
         report = evaluate(sets, list(sets), judge=shake_judge(preset, workers=workers), n=None,
                           references=references if k == 0 else None, config=EvalConfig())
@@ -86,6 +102,7 @@ def main() -> None:
     parser.add_argument("--model", action="append", default=[], help="NAME=DIR[:sampler:steps]")
     parser.add_argument("--oracle", action="store_true")
     parser.add_argument("--synth-matched-to", type=int, default=None)
+    parser.add_argument("--synth-iterations", type=int, default=None)
     parser.add_argument("--rotations", type=int, default=0)
     parser.add_argument("--presets", default="default,dexgraspbench")
     parser.add_argument("--points", type=int, default=None, help="cloud points (default: each model's num_points)")
@@ -103,8 +120,8 @@ def main() -> None:
     objects = {i: load_object(i) for i in ids}
     rows, seconds = [], []
     for spec in args.model:
-        name, source = parse_model(spec)
-        points = args.points or source.model.config.num_points
+        name, source, parameters, num_points = parse_model(spec)
+        points = args.points or num_points
         clouds = {i: cloud_of(objects[i], points, k) for k, i in enumerate(ids)}
         sets, per_object = {}, {}
         for k, i in enumerate(ids):
@@ -114,7 +131,7 @@ def main() -> None:
         seconds.append(per_object)
         row = {"method": name, **judged(sets, references, presets, args.workers),
                "grasps_per_s_256": rate(source, clouds[ids[0]]),
-               "parameters": sum(p.numel() for p in source.model.parameters())}
+               "parameters": parameters}
         if args.rotations:
             judge = shake_judge(presets[0], workers=args.workers)
             before, after = [], []
@@ -140,12 +157,21 @@ def main() -> None:
         rows.append({"method": f"synthesiser, matched to row {args.synth_matched_to}'s time per object",
                      **judged(sets, references, presets, args.workers)})
         print(json.dumps(rows[-1]), flush=True)
+    if args.synth_iterations is not None:
+        hand = get_hand(references[ids[0]].hand)
+        config = dataclasses.replace(REFINE_CONFIG, iterations=args.synth_iterations)
+        sets = {i: SynthesisGenerator(hand, objects[i], config).sample(
+            None, args.n, generator=torch.Generator().manual_seed(k)) for k, i in enumerate(ids)}
+        rows.append({"method": f"synthesiser, {args.synth_iterations} steps from its own initialisation",
+                     **judged(sets, references, presets, args.workers)})
+        print(json.dumps(rows[-1]), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_write(out / "table.json", "w") as f:
         json.dump({"data": args.data, "split": args.split, "n": args.n, "objects": ids, "rows": rows}, f, indent=1)
     columns = ["method"] + [f"success_{p}" for p in presets] + [
-        "penetration_mean_mm", "joint_std_rad", "rotation_diversity_deg", "emd", "grasps_per_s_256", "parameters",
+        "penetration_mean_mm", "joint_std_rad", "rotation_diversity_deg", "joint_std_all_rad",
+        "rotation_diversity_all_deg", "emd", "grasps_per_s_256", "parameters",
         "success_unrotated", "success_rotated"]
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for row in rows:

@@ -206,6 +206,25 @@ def test_pretrain_then_train_with_a_frozen_encoder_and_resume(data, tmp_path):
                           log=None)
 
 
+def test_cached_features_follow_rotation_and_scale_augmentation_exactly(data):
+    from equigrasp.data.augment import Augmentation
+    from equigrasp.methods.geodexgrasp.train import FeatureCache
+
+    model = GeoDexGrasp(tiny())
+    dataset = GraspDataset(data, "train", num_points=256, augment=Augmentation(rotation=True, scale_range=(0.8, 1.25)))
+    cache = FeatureCache(model, dataset)
+    dataset.set_epoch(3)
+    batch = collate_grasps([dataset[i] for i in range(len(dataset))])
+    cached = cache(batch["object_id"], batch["transform"])
+    with torch.no_grad():
+        direct = model.features(batch["points"].float())
+    for name in ("equivariant", "invariant", "centroid", "scale"):
+        torch.testing.assert_close(getattr(cached, name), getattr(direct, name), atol=2e-4, rtol=1e-3, msg=name)
+    assert not torch.allclose(batch["transform"]["rotation"][0], torch.eye(3))
+    with pytest.raises(InvalidInputError, match="jitter"):
+        FeatureCache(model, GraspDataset(data, "train", num_points=256, augment=Augmentation(jitter_std=0.001)))
+
+
 def test_each_stage_ends_on_its_best_validation_step(data, tmp_path):
     train = TrainConfig(steps=1, batch_size=4, log_every=1, checkpoint_every=1, lr=0.05)
     steps = {"rotation": 3, "pose": 3}

@@ -66,6 +66,7 @@ def _pretrain(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from equigrasp.data.augment import Augmentation
     from equigrasp.methods.geodexgrasp.config import GeoDexGraspConfig
     from equigrasp.methods.geodexgrasp.train import train_geodexgrasp
 
@@ -78,7 +79,8 @@ def _train(args: argparse.Namespace) -> int:
     config = GeoDexGraspConfig.from_dict(overrides)
     steps = {"rotation": args.steps_rotation, "pose": args.steps_pose, "joint": args.steps_joint}
     model = train_geodexgrasp(args.data, args.out, config, _train_config(args, max(steps.values())), steps,
-                              encoder=args.encoder, val_split=None if args.val_split == "none" else args.val_split)
+                              encoder=args.encoder, val_split=None if args.val_split == "none" else args.val_split,
+                              augment=Augmentation(rotation=True) if args.augment == "rotation" else None)
     params = sum(p.numel() for p in model.parameters())
     print(f"wrote {args.out}/model ({params:,} parameters)")
     return 0
@@ -120,6 +122,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--steps-rotation", type=int, default=1000, help="stage 2 (IPDF) steps (1000)")
     p.add_argument("--steps-pose", type=int, default=1000, help="stage 3 (diffusion) steps (1000)")
     p.add_argument("--steps-joint", type=int, default=0, help="joint fine-tuning steps (0)")
+    p.add_argument("--augment", choices=("none", "rotation"), default="none",
+                   help="random SO(3) rotation of every training item ('rotation': what the coupled baseline "
+                        "needs; the equivariant model gains nothing) (none)")
     p.add_argument("--val-split", default="val",
                    help="split whose loss is checked at every checkpoint; each stage keeps its best weights "
                         "('none': keep the last step) (val)")

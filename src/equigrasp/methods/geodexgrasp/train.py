@@ -93,24 +93,53 @@ def load_encoder(directory: str | os.PathLike) -> SIM3Encoder:
 
 # --------------------------------------------------------------------------- grasp training
 class FeatureCache:
-    """Frozen-encoder features per object, computed once (items of one object share one item
-    frame when the dataset does not augment, so their features are equal)."""
+    """Frozen-encoder features per object, computed once, in the object frame, and moved to each
+    item's frame on request. The encoder is SIM(3)-equivariant, so the features of an item cloud
+    ``p_item = s R p_object + t`` are exactly the moved features (Theta_e rotated, Theta_i
+    unchanged, Theta_c -> s R Theta_c + t, Theta_s -> s Theta_s): rotation and scale augmentation
+    cost nothing. Point jitter and partial views change the cloud itself, so they are refused."""
 
     def __init__(self, model: GeoDexGrasp, dataset):
         self.features: dict[str, Sim3Features] = {}
-        require(dataset.augment is None and not dataset.partial_view,
-                "features can be cached only when every item of an object sees the same cloud "
-                "(no augmentation, no partial views)")
+        augment = dataset.augment
+        require((augment is None or augment.jitter_std == 0) and not dataset.partial_view,
+                "features can be cached only when every item of an object sees the same cloud up to a "
+                "similarity (no point jitter, no partial views)")
         with torch.no_grad():
             for object_id, count in sorted(dataset.grasps_per_object().items()):
                 if count == 0:
                     continue  # no passed grasps: the object has no items
-                points = dataset[dataset_first_index(dataset, object_id)]["points"][None].float()
-                self.features[object_id] = model.features(points)
+                item = dataset[dataset_first_index(dataset, object_id)]
+                features = model.features(item["points"][None].float())
+                self.features[object_id] = _moved(features, *_inverse(item["transform"]))
 
-    def __call__(self, object_ids: Sequence[str]) -> Sim3Features:
+    def __call__(self, object_ids: Sequence[str], transform: dict[str, torch.Tensor] | None = None) -> Sim3Features:
+        """Features of the items of ``object_ids`` whose clouds are the object clouds moved by
+        ``transform`` (a collated batch's ``transform``; None: the object frame)."""
         parts = [self.features[i] for i in object_ids]
-        return Sim3Features(*(torch.cat([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(Sim3Features)))
+        stacked = Sim3Features(*(torch.cat([getattr(p, f.name) for p in parts])
+                                 for f in dataclasses.fields(Sim3Features)))
+        if transform is None:
+            return stacked
+        return _moved(stacked, transform["rotation"].float(), transform["translation"].float(),
+                      transform["scale"].float())
+
+
+def _moved(features: Sim3Features, rotation: torch.Tensor, translation: torch.Tensor,
+           scale: torch.Tensor) -> Sim3Features:
+    """The features of the cloud ``s R p + t`` given those of ``p`` (rotation (B|1, 3, 3), ...)."""
+    rotation = rotation.reshape(-1, 3, 3)
+    scale = scale.reshape(-1)
+    return Sim3Features(equivariant=features.equivariant @ rotation.transpose(1, 2), invariant=features.invariant,
+                        centroid=scale[:, None] * (rotation @ features.centroid[:, :, None])[:, :, 0]
+                        + translation.reshape(-1, 3), scale=scale * features.scale)
+
+
+def _inverse(transform: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(R^T, -R^T t / s, 1 / s) of an item's ``p_item = s R p + t``."""
+    rotation, translation, scale = (transform[k].double() for k in ("rotation", "translation", "scale"))
+    inverse = rotation.transpose(-1, -2)
+    return inverse.float(), (-(inverse @ translation) / scale).float(), (1 / scale).float()
 
 
 def dataset_first_index(dataset, object_id: str) -> int:
@@ -128,7 +157,8 @@ VAL_ITEMS = 256  # validation grasps per check (a fixed, evenly spread subset of
 
 def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: GeoDexGraspConfig,
                       train: TrainConfig, steps: dict[str, int], *, encoder: str | os.PathLike | None = None,
-                      val_split: str | None = "val", log: Callable[[str], None] | None = print) -> GeoDexGrasp:
+                      val_split: str | None = "val", augment=None,
+                      log: Callable[[str], None] | None = print) -> GeoDexGrasp:
     """Train on ``data``'s train split: stages in :data:`STAGES` order, ``steps[stage]`` each
     (0 skips one), then write ``out/model``.
 
@@ -139,13 +169,17 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
     grasps of this split (fixed items and noise) and logged as ``val/...``; each stage ends on
     its lowest validation loss (early stopping by model selection; the next stage starts from
     it). None, or a split without passed grasps: no validation, each stage ends on its last step.
+
+    ``augment``: an :class:`~equigrasp.data.augment.Augmentation` of the training items (the
+    coupled baseline trains with random rotations, like DexGraspAnything; the decoupled model
+    is exactly equivariant and gains nothing from it). Validation items are never augmented.
     """
     from equigrasp.data.dataset import GraspDataset, collate_grasps
 
     unknown = sorted(set(steps) - set(STAGES))
     require(not unknown, f"unknown stages {unknown}; stages: {STAGES}")
     out = Path(out)
-    dataset = GraspDataset(data, "train", num_points=config.num_points, passed_only=True)
+    dataset = GraspDataset(data, "train", num_points=config.num_points, passed_only=True, augment=augment)
     require(len(dataset) > 0, f"{data} has no passed grasps in its train split")
     first = dataset[0]["grasp"]
     require(first.hand == config.hand, f"{data} holds {first.hand!r} grasps; the config is for {config.hand!r}")
@@ -210,7 +244,7 @@ def _validation_batches(model: GeoDexGrasp, data, split: str | None, config: Geo
     for start in range(0, count, batch_size):
         batch = collate_grasps([dataset[i] for i in index[start:start + batch_size]])
         if cache is not None:
-            batch["features"] = cache(batch["object_id"])
+            batch["features"] = cache(batch["object_id"], batch["transform"])
         batches.append(batch)
     return batches
 
