@@ -210,6 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub)
 
+    from equigrasp.cli_sample import add_parser as add_sample_parser
+
+    add_sample_parser(sub)
+
     p = sub.add_parser("demo", help="load the default hand and object and draw them")
     p.add_argument("--hand", default="shadow", help="hand name (see `equigrasp hands`)")
     p.add_argument("--object", default=None, help="object id or mesh file (default: a primitive)")
