@@ -3,6 +3,7 @@ collation with worker processes, and the error paths."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -112,6 +113,20 @@ def test_passed_only_and_split_filtering(root):
     plain = GraspDataset(root, "train", num_points=N, center=False)
     torch.testing.assert_close(plain.object_grasps(SPHERE).translation, stored.translation[keep])
     assert (plain.hand, len(plain.joint_names)) == ("shadow", 24)
+
+
+def test_grasp_fraction_keeps_nested_subsets_per_object(root):
+    full = GraspDataset(root, None, num_points=N, passed_only=False)
+    half = GraspDataset(root, None, num_points=N, passed_only=False, grasp_fraction=0.5)
+    quarter = GraspDataset(root, None, num_points=N, passed_only=False, grasp_fraction=0.25)
+    for object_id, count in full.grasps_per_object().items():
+        assert half.grasps_per_object()[object_id] == math.ceil(count / 2)
+        assert quarter.grasps_per_object()[object_id] == max(1, math.ceil(count / 4))
+        rows = {tuple(t.tolist()) for t in half.object_grasps(object_id).translation}
+        assert {tuple(t.tolist()) for t in quarter.object_grasps(object_id).translation} <= rows
+    for bad in (0, 1.5, -0.1):
+        with pytest.raises(InvalidInputError, match="grasp_fraction"):
+            GraspDataset(root, None, num_points=N, grasp_fraction=bad)
 
 
 def test_item_shapes_dtypes_and_surface(root):

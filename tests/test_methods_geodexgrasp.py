@@ -206,6 +206,26 @@ def test_pretrain_then_train_with_a_frozen_encoder_and_resume(data, tmp_path):
                           log=None)
 
 
+def test_ablation_switches_remove_what_they_name(data):
+    batch = batch_of(data, "joint")
+    model = fitted(data, condition_rotation=False, directions="none", condition_shape=False)
+    features = model.features(batch["points"])
+    other = model.features(batch["points"].flip(0) * 1.3)  # other objects, other sizes
+    R = batch["grasp"].rotation
+    xi, xi_other = model.xi(features, None), model.xi(other, None)
+    torch.testing.assert_close(model.ipdf.log_prob(xi, None, R[:, None]), model.ipdf.log_prob(xi_other, None, R[:, None]))
+    shape, scale = model.shape_condition(features)
+    assert torch.equal(shape, torch.zeros_like(features.invariant)) and torch.equal(scale, torch.ones_like(features.scale))
+    loss, logs = model.loss(batch)
+    assert torch.isfinite(loss) and "loss/rotation_nll" in logs
+    full = fitted(data, directions="none")
+    a, b = full.features(batch["points"]), full.features(batch["points"].flip(0) * 1.3)
+    assert not torch.allclose(full.ipdf.log_prob(full.xi(a, None), None, R[:, None]),
+                              full.ipdf.log_prob(full.xi(b, None), None, R[:, None]))
+    with pytest.raises(InvalidInputError, match="directions='none'"):
+        tiny(condition_rotation=False)
+
+
 def test_cached_features_follow_rotation_and_scale_augmentation_exactly(data):
     from equigrasp.data.augment import Augmentation
     from equigrasp.methods.geodexgrasp.train import FeatureCache

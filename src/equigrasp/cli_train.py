@@ -80,7 +80,8 @@ def _train(args: argparse.Namespace) -> int:
     steps = {"rotation": args.steps_rotation, "pose": args.steps_pose, "joint": args.steps_joint}
     model = train_geodexgrasp(args.data, args.out, config, _train_config(args, max(steps.values())), steps,
                               encoder=args.encoder, val_split=None if args.val_split == "none" else args.val_split,
-                              augment=Augmentation(rotation=True) if args.augment == "rotation" else None)
+                              augment=Augmentation(rotation=True) if args.augment == "rotation" else None,
+                              grasp_fraction=args.grasp_fraction)
     params = sum(p.numel() for p in model.parameters())
     print(f"wrote {args.out}/model ({params:,} parameters)")
     return 0
@@ -125,6 +126,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--augment", choices=("none", "rotation"), default="none",
                    help="random SO(3) rotation of every training item ('rotation': what the coupled baseline "
                         "needs; the equivariant model gains nothing) (none)")
+    p.add_argument("--grasp-fraction", type=float, default=1.0,
+                   help="train on this fraction of each object's grasps, a fixed nested subset (1)")
     p.add_argument("--val-split", default="val",
                    help="split whose loss is checked at every checkpoint; each stage keeps its best weights "
                         "('none': keep the last step) (val)")

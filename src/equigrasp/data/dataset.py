@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import warnings
 import zipfile
@@ -213,6 +214,9 @@ class GraspDataset(torch.utils.data.Dataset):
         center: translate so that the item's cloud centroid (of the N points returned, i.e. of
             the visible part for partial views) is the origin.
         seed: seeds the clouds and the per-item randomness.
+        grasp_fraction: keep this fraction of each object's grasps (at least one where it has
+            any): a fixed random subset per object, nested (a smaller fraction keeps a subset of
+            a larger one's). For data-efficiency studies.
         object_loader: object id -> ObjectModel (default: the built-in object sets).
 
     Items (``__getitem__``): ``points`` (N, 3) float32 and ``normals`` (N, 3) float32 unit, item
@@ -224,9 +228,12 @@ class GraspDataset(torch.utils.data.Dataset):
 
     def __init__(self, root: str | os.PathLike, split: str | None = "train", *, num_points: int = 1024,
                  passed_only: bool = True, augment: Augmentation | None = None, partial_view: bool = False,
-                 center: bool = True, seed: int = 0,
+                 center: bool = True, seed: int = 0, grasp_fraction: float = 1.0,
                  object_loader: Callable[[str], ObjectModel] = load_object) -> None:
         self.root = Path(root)
+        require(isinstance(grasp_fraction, (int, float)) and 0 < grasp_fraction <= 1,
+                f"grasp_fraction must be in (0, 1], got {grasp_fraction!r}")
+        self.grasp_fraction = float(grasp_fraction)
         index = load_index(self.root)
         self.clouds = ObjectClouds(self.root, num_points, seed=seed, loader=object_loader)
         require(augment is None or isinstance(augment, Augmentation),
@@ -253,6 +260,9 @@ class GraspDataset(torch.utils.data.Dataset):
             shard = read_shard(self.root / index["objects"][object_id]["file"])
             hands.setdefault((shard.grasp.hand, shard.grasp.joint_names), object_id)
             keep = np.flatnonzero(shard.success) if self.passed_only else np.arange(len(shard.grasp))
+            if self.grasp_fraction < 1 and len(keep):
+                order = np.random.default_rng(stable_seed(self.seed, object_id)).permutation(len(keep))
+                keep = np.sort(keep[order[:max(1, math.ceil(self.grasp_fraction * len(keep)))]])
             if len(keep):
                 parts.append(shard.grasp[keep.tolist()].to(torch.float32))
                 labels.append(torch.from_numpy(shard.success[keep]))

@@ -67,6 +67,11 @@ class GeoDexGraspConfig:
             (m and rad), with L_p' the mean penetration depth over the hand points (m): 0.01
             moves a hand that penetrates everywhere ~1 cm a step. 0 turns it off.
         hand_points: hand surface points used by L_p (a fixed, evenly spaced subset).
+        condition_rotation: the IPDF sees the pose features {Theta_e, Theta_d} (the method). False
+            (ablation rows b of the paper's Table 3): it sees fixed vectors instead, so it learns
+            one object-independent wrist density in the object frame; needs ``directions="none"``.
+        condition_shape: stage 3 is FiLM-conditioned on Theta_i and Theta_s (the method). False
+            (ablation rows b, c): FiLM gets Theta_i = 0 and Theta_s = 1 m, i.e. no shape or size.
         seed: weight initialisation.
     """
 
@@ -92,6 +97,8 @@ class GeoDexGraspConfig:
     contact_threshold: float = 0.02
     guidance_scale: float = 0.0
     hand_points: int = 512
+    condition_rotation: bool = True
+    condition_shape: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -117,6 +124,10 @@ class GeoDexGraspConfig:
         for name in ("weight_rotation", "weight_directions", "weight_noise", "weight_contact",
                      "weight_penetration", "guidance_scale"):
             require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("coupled", "condition_rotation", "condition_shape"):
+            require(isinstance(getattr(self, name), bool), f"{name} must be true or false, got {getattr(self, name)!r}")
+        require(self.condition_rotation or self.directions == "none",
+                "condition_rotation=False ignores the directions: set directions='none'")
         require(self.contact_threshold > 0, f"contact_threshold must be > 0 m, got {self.contact_threshold}")
         for key in ("num_vectors", "invariant_dim"):
             require(key not in self.ipdf, f"ipdf.{key} is derived from the encoder; leave it out")

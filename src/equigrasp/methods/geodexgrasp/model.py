@@ -121,7 +121,11 @@ class GeoDexGrasp(torch.nn.Module):
 
     def xi(self, features: Sim3Features, directions: torch.Tensor | None) -> torch.Tensor:
         """(B, V, 3) the pose-related conditioning {Theta_e, Theta_d} of the IPDF (Theta_d detached:
-        the directions are trained by their own loss, as PointSO is frozen in the paper)."""
+        the directions are trained by their own loss, as PointSO is frozen in the paper); fixed
+        vectors (the object-frame axes, repeated) when ``condition_rotation`` is off."""
+        if not self.config.condition_rotation:
+            fixed = torch.eye(3, dtype=features.equivariant.dtype).repeat(self.config.num_vectors // 3 + 1, 1)
+            return fixed[:self.config.num_vectors].expand(features.equivariant.shape[0], -1, -1)
         if directions is None:
             return features.equivariant
         return torch.cat([features.equivariant, directions.detach()], dim=1)
@@ -134,6 +138,12 @@ class GeoDexGrasp(torch.nn.Module):
             return centred.expand(rotation.shape[0], -1, -1), None if normals is None else normals.expand(
                 rotation.shape[0], -1, -1)
         return centred @ rotation, None if normals is None else normals @ rotation
+
+    def shape_condition(self, features: Sim3Features) -> tuple[torch.Tensor, torch.Tensor]:
+        """Stage 3's FiLM inputs (Theta_i (B, C), Theta_s (B,)); zeros and 1 m when ``condition_shape`` is off."""
+        if self.config.condition_shape:
+            return features.invariant, features.scale
+        return torch.zeros_like(features.invariant), torch.ones_like(features.scale)
 
     # ------------------------------------------------------------------ pose vectors
     def pose_vector(self, grasp_rotation: torch.Tensor, translation: torch.Tensor, joints: torch.Tensor,
@@ -195,10 +205,10 @@ class GeoDexGrasp(torch.nn.Module):
         if cfg.stage3 == "vn":
             centred = points[:, sub] - features.centroid[:, None, :]
             frame = torch.eye(3).expand_as(R) if cfg.coupled else R
-            eps = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), frame, features.invariant,
-                                features.scale)
+            eps = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), frame,
+                                *self.shape_condition(features))
         else:
-            eps = self.denoiser(h_t, timesteps, cloud, features.invariant, features.scale)
+            eps = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features))
         noise_loss = (eps - noise).abs().mean()  # L1 (Table 7)
         x0 = cfg.schedule.predict_x0(h_t, eps, timesteps)
         contact, penetration = self.physics_terms(x0, R, cloud, cloud_normals)
@@ -286,7 +296,7 @@ class GeoDexGrasp(torch.nn.Module):
             canon_normals = normals
         else:  # one canonical cloud per sampled rotation
             canon, canon_normals = self.canonical(points[:, sub], normals, features, rotation)
-        shape, scale = features.invariant, features.scale
+        shape, scale = self.shape_condition(features)
         if cfg.stage3 == "vn":  # tokens of the centred cloud, once; each sample attends in its own frame
             tokens = self.denoiser.encode_points(points[:, sub] - features.centroid[:, None, :])
             frame = torch.eye(3).expand(n, 3, 3) if cfg.coupled else rotation

@@ -157,7 +157,7 @@ VAL_ITEMS = 256  # validation grasps per check (a fixed, evenly spread subset of
 
 def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: GeoDexGraspConfig,
                       train: TrainConfig, steps: dict[str, int], *, encoder: str | os.PathLike | None = None,
-                      val_split: str | None = "val", augment=None,
+                      val_split: str | None = "val", augment=None, grasp_fraction: float = 1.0,
                       log: Callable[[str], None] | None = print) -> GeoDexGrasp:
     """Train on ``data``'s train split: stages in :data:`STAGES` order, ``steps[stage]`` each
     (0 skips one), then write ``out/model``.
@@ -173,13 +173,16 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
     ``augment``: an :class:`~equigrasp.data.augment.Augmentation` of the training items (the
     coupled baseline trains with random rotations, like DexGraspAnything; the decoupled model
     is exactly equivariant and gains nothing from it). Validation items are never augmented.
+    ``grasp_fraction``: train on this fraction of each object's grasps (data efficiency; the
+    validation split stays whole).
     """
     from equigrasp.data.dataset import GraspDataset, collate_grasps
 
     unknown = sorted(set(steps) - set(STAGES))
     require(not unknown, f"unknown stages {unknown}; stages: {STAGES}")
     out = Path(out)
-    dataset = GraspDataset(data, "train", num_points=config.num_points, passed_only=True, augment=augment)
+    dataset = GraspDataset(data, "train", num_points=config.num_points, passed_only=True, augment=augment,
+                           grasp_fraction=grasp_fraction)
     require(len(dataset) > 0, f"{data} has no passed grasps in its train split")
     first = dataset[0]["grasp"]
     require(first.hand == config.hand, f"{data} holds {first.hand!r} grasps; the config is for {config.hand!r}")
