@@ -12,7 +12,7 @@
 set -euo pipefail
 RUN=$1; ENCODER=$2; R=${3:-600}; P=${4:-1000}; J=${5:-100}; N=${6:-32}
 BASE=bench/configs/geodexgrasp-shadow.json
-COMMON=(--data datasets/shadow-v1 --batch-size 32 --lr-gamma 0.5 --lr-step 1000 --threads 1 --checkpoint-every 100 --log-every 50)
+COMMON=(--data datasets/shadow-v1 --batch-size 32 --lr-gamma 0.5 --lr-step 1000 --weight-decay 1e-5 --threads 1 --checkpoint-every 100 --log-every 50)
 mkdir -p "$RUN/configs"
 python - "$BASE" "$RUN/configs" "$ENCODER" "$RUN/random-encoder" <<'PY'
 import json, sys, torch

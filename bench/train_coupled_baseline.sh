@@ -10,4 +10,4 @@ ENCODER=${2:-runs/geodexgrasp-shadow/encoder}
 equigrasp train geodexgrasp --data datasets/shadow-v1 --encoder "$ENCODER" \
   --config bench/configs/geodexgrasp-shadow-coupled.json --out "$RUN" --augment rotation \
   --steps-pose 4000 --steps-joint 300 --batch-size 32 \
-  --lr-gamma 0.5 --lr-step 1000 --threads 1 --checkpoint-every 100 --log-every 50
+  --lr-gamma 0.5 --lr-step 1000 --weight-decay 1e-5 --threads 1 --checkpoint-every 100 --log-every 50

@@ -15,7 +15,7 @@ equigrasp pretrain --objects primitives,household:24,shapes:14 --exclude-test-of
 equigrasp train geodexgrasp --data datasets/shadow-v1 --encoder "$RUN/encoder" \
   --config bench/configs/geodexgrasp-shadow.json --out "$RUN/train" \
   --steps-rotation 1500 --steps-pose 2500 --steps-joint 300 --batch-size 32 \
-  --lr-gamma 0.5 --lr-step 1000 --threads 1 --checkpoint-every 100 --log-every 50
+  --lr-gamma 0.5 --lr-step 1000 --weight-decay 1e-5 --threads 1 --checkpoint-every 100 --log-every 50
 mkdir -p src/equigrasp/pretrained_models/geodexgrasp-shadow
 cp "$RUN/train/model/config.json" "$RUN/train/model/model.safetensors" src/equigrasp/pretrained_models/geodexgrasp-shadow/
 echo "copied $RUN/train/model into src/equigrasp/pretrained_models/geodexgrasp-shadow/"

@@ -13,12 +13,7 @@ from equigrasp.grasp import Grasp
 from equigrasp.methods.geodexgrasp import GeoDexGrasp, GeoDexGraspConfig
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -32,12 +32,7 @@ VN_STAGE3 = {"stage3": "vn", "denoiser": {"num_tokens": 16, "k": 8, "channels": 
                                           "layers": 1}}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # tiny ops on a busy 2-core machine: one thread is many times faster
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

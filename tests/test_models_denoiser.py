@@ -12,13 +12,7 @@ from equigrasp.models.point_encoder import PointEncoder, PointEncoderConfig
 P, C, N = 7, 6, 64
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny ops: intra-op threads only add contention on a shared 2-core machine
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def tiny(**kw) -> DenoiserConfig:

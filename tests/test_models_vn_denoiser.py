@@ -20,12 +20,7 @@ TINY = dict(pose_dim=7, cond_dim=5, num_tokens=8, k=4, channels=3, width=16, hea
             time_dim=8)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def cloud(b=2, n=40, seed=0):

@@ -30,12 +30,7 @@ CONFIG = SynthesisConfig(batch_size=6, iterations=30, num_object_points=256, sel
                          starting_temperature=1.0, step_size_period=10, annealing_period=10)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def sphere_cloud(n=4000, radius=0.04, seed=0):
