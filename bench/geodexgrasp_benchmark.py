@@ -11,9 +11,9 @@ objects (never trained on), judged by two presets.
 Per row: success % under each preset, mean penetration (mm), joint std (rad) and rotation
 diversity (deg) of the successful grasps and of all grasps, EMD to the split's reference grasps, grasps/s at batch 256 (encoder included,
 one cloud), parameters. ``--synth-matched-to K`` adds the synthesiser with, per object, the wall
-time model K took for its n grasps. ``--rotations T`` adds, for each model, the success rate
-under T random rotations of every object (sampled on the rotated cloud, mapped back, judged on
-the object: equigrasp.eval.equivariance). A fourth field in a model spec refines its grasps
+time model K took for its n grasps. ``--rotations T`` adds, for each unrefined model (or
+those of ``--rotation-rows``), the success rate under T random rotations of every object
+(sampled on the rotated cloud, mapped back, judged on the object: equigrasp.eval.equivariance). A fourth field in a model spec refines its grasps
 with that many synthesis steps against the cloud (equigrasp.methods.refine); ``--synth-iterations
 K`` adds the synthesiser from its own initialisation for the same schedule's first K steps (on
 the mesh), so refinement and plain synthesis compare at equal steps. Writes ``table.md`` and
@@ -104,6 +104,8 @@ def main() -> None:
     parser.add_argument("--synth-matched-to", type=int, default=None)
     parser.add_argument("--synth-iterations", type=int, default=None)
     parser.add_argument("--rotations", type=int, default=0)
+    parser.add_argument("--rotation-rows", default=None,
+                        help="comma-separated model indices for --rotations (default: every unrefined model)")
     parser.add_argument("--presets", default="default,dexgraspbench")
     parser.add_argument("--points", type=int, default=None, help="cloud points (default: each model's num_points)")
     parser.add_argument("--workers", type=int, default=1)
@@ -119,7 +121,8 @@ def main() -> None:
     references = {i: dataset.object_grasps(i) for i in ids}
     objects = {i: load_object(i) for i in ids}
     rows, seconds = [], []
-    for spec in args.model:
+    rotation_rows = None if args.rotation_rows is None else {int(k) for k in args.rotation_rows.split(",")}
+    for index, spec in enumerate(args.model):
         name, source, parameters, num_points = parse_model(spec)
         points = args.points or num_points
         clouds = {i: cloud_of(objects[i], points, k) for k, i in enumerate(ids)}
@@ -132,7 +135,8 @@ def main() -> None:
         row = {"method": name, **judged(sets, references, presets, args.workers),
                "grasps_per_s_256": rate(source, clouds[ids[0]]),
                "parameters": parameters}
-        if args.rotations:
+        refined = isinstance(source, Refined)
+        if args.rotations and (index in rotation_rows if rotation_rows is not None else not refined):
             judge = shake_judge(presets[0], workers=args.workers)
             before, after = [], []
             for k, i in enumerate(ids):
