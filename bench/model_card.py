@@ -37,7 +37,9 @@ def stage_rows(train_dir: Path) -> list[str]:
         best = read_best(folder)
         decay = f"x{settings['lr_gamma']} every {settings['lr_step']}" if settings["lr_step"] else "constant"
         kept, value = (best["step"], f"{best['value']:.4g}") if best else (settings["steps"], "-")
-        rows.append(f"| {stage} | {settings['steps']} | {settings['batch_size']} | {settings['lr']} ({decay}) | "
+        world = settings.get("world_size", 1)
+        batch = f"{settings['batch_size']} x {world} processes" if world > 1 else settings["batch_size"]
+        rows.append(f"| {stage} | {settings['steps']} | {batch} | {settings['lr']} ({decay}) | "
                     f"{per_step:.2f} | {per_step * settings['steps'] / 60:.0f} | {kept} | {value} |")
     return rows
 
@@ -95,7 +97,7 @@ def main() -> None:
              f"{config['sampler']} with {config['sampler_steps']} steps by default.",
              "* The full config is `config.json` beside this file.", "",
              "## Training", "",
-             f"`{args.command}` (resumable). Measured on the development machine (2 cores, 1 torch thread each):", "",
+             f"`{args.command}` (resumable). Measured on the development machine (2 cores, 1 torch thread per process; the time of the validation checks is not included):", "",
              *stage_rows(run / "train"), ""]
     if args.table:
         table = json.loads(Path(args.table).read_text())

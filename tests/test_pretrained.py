@@ -38,3 +38,23 @@ def test_shipped_models_load_by_name(tmp_path, monkeypatch):
     (tmp_path / "not-a-model").mkdir()
     assert shipped_models() == ("demo-oracle",)
     assert isinstance(equigrasp.load("demo-oracle"), OracleGenerator)
+
+
+def test_the_default_model_ships_loads_by_name_and_samples_valid_grasps():
+    from equigrasp.cli_sample import DEFAULT_MODEL
+    from equigrasp.methods.geodexgrasp import GeoDexGrasp
+    from equigrasp.objects import load_object
+
+    assert DEFAULT_MODEL in shipped_models()
+    model = equigrasp.load(DEFAULT_MODEL)
+    assert isinstance(model, GeoDexGrasp) and model.config.hand == "shadow"
+    size = (equigrasp.pretrained.SHIPPED_DIR / DEFAULT_MODEL / "model.safetensors").stat().st_size
+    assert size <= 25e6
+    points, normals = load_object("primitives/cylinder_r030_h120").sample_surface(
+        model.config.num_points, generator=torch.Generator().manual_seed(0))
+    grasps = model.sample(torch.cat([points, normals], 1), 8, generator=torch.Generator().manual_seed(0))
+    assert len(grasps) == 8 and grasps.hand == "shadow"
+    limits = model.hand.joint_limits
+    assert bool(((grasps.joints >= limits[:, 0]) & (grasps.joints <= limits[:, 1])).all())
+    centre = torch.as_tensor(load_object("primitives/cylinder_r030_h120").centroid, dtype=torch.float32)
+    assert float((grasps.translation - centre).norm(dim=1).max()) < 0.3  # hands near the object, metres

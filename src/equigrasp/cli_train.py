@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from equigrasp.errors import InvalidInputError
@@ -61,7 +62,8 @@ def _pretrain(args: argparse.Namespace) -> int:
     print(f"pretrain: {len(kept)} objects ({len(ids) - len(kept)} test objects left out) -> {args.out}")
     config = PretrainConfig(**_read_json(args.config))
     pretrain(kept, args.out, config, _train_config(args, args.steps), num_points=args.points)
-    print(f"wrote {args.out}/encoder.json and encoder.safetensors")
+    if os.environ.get("RANK", "0") == "0":  # torchrun: one line per run, not per process
+        print(f"wrote {args.out}/encoder.json and encoder.safetensors")
     return 0
 
 
@@ -83,7 +85,8 @@ def _train(args: argparse.Namespace) -> int:
                               augment=Augmentation(rotation=True) if args.augment == "rotation" else None,
                               grasp_fraction=args.grasp_fraction)
     params = sum(p.numel() for p in model.parameters())
-    print(f"wrote {args.out}/model ({params:,} parameters)")
+    if os.environ.get("RANK", "0") == "0":
+        print(f"wrote {args.out}/model ({params:,} parameters)")
     return 0
 
 

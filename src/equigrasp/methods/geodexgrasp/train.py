@@ -178,6 +178,7 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
     """
     from equigrasp.data.dataset import GraspDataset, collate_grasps
 
+    log = log if _rank() == 0 else None  # one progress log per run, not per DDP process
     unknown = sorted(set(steps) - set(STAGES))
     require(not unknown, f"unknown stages {unknown}; stages: {STAGES}")
     out = Path(out)
@@ -265,7 +266,8 @@ def _validator(model: GeoDexGrasp, batches: list[dict], stage: str) -> Callable[
 
 
 def _rank() -> int:
-    return torch.distributed.get_rank() if torch.distributed.is_initialized() else 0
+    """This process's DDP rank (torchrun's RANK before the process group exists), 0 without DDP."""
+    return torch.distributed.get_rank() if torch.distributed.is_initialized() else int(os.environ.get("RANK", "0"))
 
 
 def _check_stage_order(out: Path, stages: list[str], steps: dict[str, int]) -> None:
