@@ -56,5 +56,6 @@ def test_the_default_model_ships_loads_by_name_and_samples_valid_grasps():
     assert len(grasps) == 8 and grasps.hand == "shadow"
     limits = model.hand.joint_limits
     assert bool(((grasps.joints >= limits[:, 0]) & (grasps.joints <= limits[:, 1])).all())
-    centre = torch.as_tensor(load_object("primitives/cylinder_r030_h120").centroid, dtype=torch.float32)
-    assert float((grasps.translation - centre).norm(dim=1).max()) < 0.3  # hands near the object, metres
+    hand_points = model.hand.surface_points(grasps.rotation, grasps.translation, grasps.joints)
+    gap = load_object("primitives/cylinder_r030_h120").signed_distance(hand_points.double()).abs().amin(dim=1)
+    assert float(gap.max()) < 0.05  # every hand is at the object (its nearest point within 5 cm of the surface)
