@@ -74,6 +74,7 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     parser.add_argument("--command", default="bash bench/train_default_model.sh")
     parser.add_argument("--benchmark-command", default=None)
+    parser.add_argument("--data-commit", default=None, help="the git commit whose dataset the model was trained on")
     args = parser.parse_args()
     run = Path(args.run)
     model_dir = run / "train" / "model"
@@ -90,7 +91,10 @@ def main() -> None:
              f"* {len(train)} passed grasps of the {len(splits['train'])} training objects of `{args.data}` "
              f"({len(splits['val'])} validation objects select the weights, {len(splits['test'])} test objects "
              "are never seen; see its card in docs/datasets/).",
-             "* The encoder was pre-trained on the object clouds of the built-in sets without the test objects.", "",
+             "* The encoder was pre-trained on the object clouds of the built-in sets without the test objects.",
+             *([f"* The dataset as of commit {args.data_commit}. Later top-ups add grasps to `{args.data}`, so the "
+                "training script run on a later checkout trains on more data than this model saw; check out that "
+                f"commit's `{args.data}` to reproduce it."] if args.data_commit else []), "",
              "## Model", "",
              f"* {parameters:,} parameters; `model.safetensors` {size_mb:.1f} MB.",
              f"* Stage 3 `{config['stage3']}`, {config['num_points']} cloud points, "
