@@ -29,6 +29,7 @@ from equigrasp.data.synthesis.optimise import synthesise
 from equigrasp.errors import InvalidInputError, require
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import check_cloud
+from equigrasp.methods.synthesis import result_grasps
 from equigrasp.objects.cloud import CloudObject
 
 # The synthesiser's own "fast" schedule (DexGraspNet's weights and annealing curve at twice its
@@ -51,11 +52,7 @@ def refine(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisConfig = R
     obj = CloudObject(cloud, name=grasps.object_id or "cloud")
     run = dataclasses.replace(config, batch_size=len(grasps),
                               num_object_points=min(config.num_object_points, cloud.shape[0]))
-    result = synthesise(hand, obj, run, generator=generator, start=grasps)
-    limits = hand.joint_limits.to(result.joints.dtype)
-    joints = torch.minimum(torch.maximum(result.joints, limits[:, 0]), limits[:, 1])
-    return Grasp(hand.name, result.rotation.float(), result.translation.float(), joints.float(),
-                 tuple(hand.joint_names), object_id=grasps.object_id)
+    return result_grasps(hand, synthesise(hand, obj, run, generator=generator, start=grasps), grasps.object_id)
 
 
 class Refined:

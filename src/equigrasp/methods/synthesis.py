@@ -28,6 +28,14 @@ from equigrasp.methods.base import check_cloud
 PROBE_ITERATIONS = 10
 
 
+def result_grasps(hand, result, object_id: str | None) -> Grasp:
+    """A :class:`SynthesisResult`'s grasps (float32, joints clipped into the hand's limits)."""
+    limits = hand.joint_limits.to(result.joints.dtype)
+    joints = torch.minimum(torch.maximum(result.joints, limits[:, 0]), limits[:, 1])
+    return Grasp(hand.name, result.rotation.float(), result.translation.float(), joints.float(),
+                 tuple(hand.joint_names), object_id=object_id)
+
+
 class SynthesisGenerator:
     """DexGraspNet-style annealing (``equigrasp synth``'s optimiser) for one object.
 
@@ -64,10 +72,7 @@ class SynthesisGenerator:
         self.last_iterations = self.iterations_for(n, generator)
         config = dataclasses.replace(self.config, batch_size=n, iterations=self.last_iterations)
         result = synthesise(self.hand, self.obj, config, generator=generator)
-        limits = self.hand.joint_limits.to(result.joints.dtype)
-        joints = torch.minimum(torch.maximum(result.joints, limits[:, 0]), limits[:, 1])
-        return Grasp(self.hand.name, result.rotation.float(), result.translation.float(), joints.float(),
-                     tuple(self.hand.joint_names), object_id=getattr(self.obj, "name", None))
+        return result_grasps(self.hand, result, getattr(self.obj, "name", None))
 
     def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
         """Zero: nothing to train."""
