@@ -9,15 +9,20 @@ objects (never trained on), judged by two presets.
         --oracle --synth-matched-to 0 --synth-iterations 300 --rotations 10 --out runs/table
 
 Per row: success % under each preset, mean penetration (mm), joint std (rad) and rotation
-diversity (deg) of the successful grasps and of all grasps, EMD to the split's reference grasps, grasps/s at batch 256 (encoder included,
-one cloud), parameters. ``--synth-matched-to K`` adds the synthesiser with, per object, the wall
-time model K took for its n grasps. ``--rotations T`` adds, for each unrefined model (or
-those of ``--rotation-rows``), the success rate under T random rotations of every object
-(sampled on the rotated cloud, mapped back, judged on the object: equigrasp.eval.equivariance). A fourth field in a model spec refines its grasps
-with that many synthesis steps against the cloud (equigrasp.methods.refine); ``--synth-iterations
-K`` adds the synthesiser from its own initialisation for the same schedule's first K steps (on
-the mesh), so refinement and plain synthesis compare at equal steps. Writes ``table.md`` and
-``table.json`` into ``--out``.
+diversity (deg) of the successful grasps and of all grasps, EMD to the split's reference
+grasps, grasps/s at batch 256 (encoder included, one cloud), parameters.
+
+* ``--synth-matched-to K`` adds the synthesiser with, per object, the wall time model K took
+  for its n grasps.
+* ``--rotations T`` adds, for each unrefined model (or those of ``--rotation-rows``), the
+  success rate under T random rotations of every object (sampled on the rotated cloud, mapped
+  back, judged on the object: equigrasp.eval.equivariance).
+* A fourth field in a model spec refines its grasps with that many synthesis steps against the
+  cloud (equigrasp.methods.refine); ``--synth-iterations K`` adds the synthesiser from its own
+  initialisation for the same schedule's first K steps (on the mesh), so refinement and plain
+  synthesis compare at equal steps.
+
+Writes ``table.md`` and ``table.json`` into ``--out``.
 """
 
 from __future__ import annotations
