@@ -28,7 +28,6 @@ def sample_grasps(object_ref: str | None, model_ref: str = DEFAULT_MODEL, num: i
                   points: int | None = None, refine_steps: int = 0):
     """(grasps, object, seconds): ``num`` grasps of ``model_ref`` for the object (object frame)."""
     from equigrasp.demo import resolve_object
-    from equigrasp.grasp import Grasp
     from equigrasp.methods.refine import REFINE_CONFIG, Refined
     from equigrasp.pretrained import load
 
@@ -46,9 +45,7 @@ def sample_grasps(object_ref: str | None, model_ref: str = DEFAULT_MODEL, num: i
     start = time.perf_counter()
     grasps = source.sample(cloud, num, generator=generator)
     seconds = time.perf_counter() - start
-    grasps = Grasp(grasps.hand, grasps.rotation, grasps.translation, grasps.joints, grasps.joint_names,
-                   object_id=obj.name)
-    return grasps, obj, seconds
+    return dataclasses.replace(grasps, object_id=obj.name), obj, seconds
 
 
 def run(args: argparse.Namespace) -> int:

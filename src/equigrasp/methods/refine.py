@@ -2,10 +2,10 @@
 
 A learned model's grasps are near good ones but often hover a few millimetres off the surface
 or sink into it; the judge closes the fingers from where they are, so both fail. Refinement runs
-:func:`~equigrasp.data.synthesis.optimise.synthesise` from those grasps (``start=``) for a few
-dozen steps, on the same oriented cloud the model saw (:class:`~equigrasp.objects.cloud.CloudObject`:
-no mesh needed), with the DexGraspNet energy (force closure, contact distance, penetration, self
-penetration, joint limits) and a low annealing temperature, so it mostly descends. This is the
+:func:`~equigrasp.data.synthesis.optimise.synthesise` from those grasps (``start=``) on the same
+oriented cloud the model saw (:class:`~equigrasp.objects.cloud.CloudObject`: no mesh needed),
+with the DexGraspNet energy (force closure, contact distance, penetration, self penetration,
+joint limits) and the synthesiser's own annealing schedule, cut short (:data:`REFINE_CONFIG`). This is the
 field's test-time optimisation (DexGraspNet's and UniDexGrasp's learned baselines use one); the
 benchmark reports models with and without it.
 
@@ -35,8 +35,9 @@ from equigrasp.objects.cloud import CloudObject
 # The synthesiser's own "fast" schedule (DexGraspNet's weights and annealing curve at twice its
 # pace), stopped after 300 of its 1500 steps. On allegro-v1's test objects a small model's
 # grasps went from 2.3 % to 17.2 % success with it (16 per object; a lower starting temperature,
-# T0 = 1: 14.1 %; 100 steps: 10.2 %), while the synthesiser from its own initialisation reaches
-# 1.6 % in the same 300 steps: see BENCHMARKS.md.
+# T0 = 1: 14.1 %; 100 steps: 10.2 %), while the synthesiser from its own initialisation reached
+# 1.6 % in the same 300 steps (a scratch run during development, not a bench/ command). On
+# shadow-v1's test objects the shipped model goes from 3.5 % to 5.3 %: BENCHMARKS.md.
 REFINE_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=300)
 
 
