@@ -9,10 +9,14 @@
 # paper trains it with the task instead; on a CPU that costs ~5 s a step, so we test whether the
 # pre-trained features matter against random equivariant ones). Coupled rows have no rotation
 # stage and get its steps in stage 3. Resumable: rerun the same command.
+# DATA (default datasets/shadow-v1) names the dataset; point it at a frozen copy
+# (git archive COMMIT datasets/shadow-v1 | tar -x -C DIR) while synthesis is still adding to it,
+# so that every row trains on the same grasps.
 set -euo pipefail
 RUN=$1; ENCODER=$2; R=${3:-600}; P=${4:-1000}; J=${5:-100}; N=${6:-32}
+DATA=${DATA:-datasets/shadow-v1}
 BASE=bench/configs/geodexgrasp-shadow.json
-COMMON=(--data datasets/shadow-v1 --batch-size 32 --lr-gamma 0.5 --lr-step 1000 --weight-decay 1e-5 --threads 1 --checkpoint-every 100 --log-every 50)
+COMMON=(--data "$DATA" --batch-size 32 --lr-gamma 0.5 --lr-step 1000 --weight-decay 1e-5 --threads 1 --checkpoint-every 100 --log-every 50)
 mkdir -p "$RUN/configs"
 python - "$BASE" "$RUN/configs" "$ENCODER" "$RUN/random-encoder" <<'PY'
 import json, sys, torch
@@ -44,7 +48,7 @@ for pair in 100:1 50:0.5 25:0.25; do
   train "e-pretrained-${pair%%:*}" "$BASE" "$ENCODER" --grasp-fraction "${pair#*:}" \
     --steps-rotation "$R" --steps-pose "$P" --steps-joint "$J"
 done
-python bench/geodexgrasp_benchmark.py --data datasets/shadow-v1 --split test --n "$N" \
+python bench/geodexgrasp_benchmark.py --data "$DATA" --split test --n "$N" \
   --model "a coupled (random encoder)=$RUN/a-coupled/model" \
   --model "b decoupled=$RUN/b-decoupled/model" \
   --model "c + Theta_e, Theta_d=$RUN/c-pose-features/model" \

@@ -85,19 +85,30 @@ def test_asset_path_names_the_extra():
         _assets.asset_path("envpool-assets", "no/such/file", extra=None)
 
 
-def test_demo_writes_a_picture_and_an_honest_summary(tmp_path, capsys):
-    code, out, _ = run(capsys, "demo", "--out", str(tmp_path))
+def test_demo_samples_judges_and_writes_its_files(tmp_path, capsys):
+    from equigrasp.grasp import Grasp
+
+    code, out, _ = run(capsys, "demo", "--num", "8", "--out", str(tmp_path))
     assert code == 0
-    assert "hand shadow: 24 joints" in out and "primitives/cylinder_r030_h120" in out
-    with Image.open(tmp_path / "scene.png") as image:
-        width, height = image.size
-        pixels = image.convert("RGB").getcolors(maxcolors=1 << 20)
-    assert width > 800 and height > 300
-    assert len(pixels) > 50, "the picture is blank"
-    summary = json.loads((tmp_path / "scene.json").read_text())
-    assert summary["hand"] == "shadow" and "not a grasp" in summary["note"]
-    assert summary["clearance_m"] > 0.0, "the open hand must not touch the object"
+    assert "8 shadow grasps for primitives/cylinder_r030_h120" in out and "geodexgrasp-shadow" in out
+    assert "success" in out and "penetration" in out and "wrote" in out
+    grasps = Grasp.load(tmp_path / "grasps.h5")
+    assert len(grasps) == 8 and grasps.object_id == "primitives/cylinder_r030_h120"
+    assert bool((grasps.scores[:-1] >= grasps.scores[1:]).all()), "grasps are not best score first"
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["summary"]["n_grasps"] == 8 and 0.0 <= report["summary"]["success_rate"] <= 1.0
+    assert len(report["objects"][0]["per_grasp"]["success"]) == 8
+    assert "success rate" in (tmp_path / "report.md").read_text()
+    assert 'data-status="loading"' in (tmp_path / "viewer.html").read_text()
+    with Image.open(tmp_path / "best.png") as image:
+        assert image.size[0] > 800 and len(image.convert("RGB").getcolors(maxcolors=1 << 20)) > 50
     assert not list(tmp_path.glob(".*")), "temporary files left behind"
+
+
+@needs_hand("allegro")
+def test_demo_names_the_hands_with_a_model(tmp_path, capsys):
+    code, _, err = run(capsys, "demo", "--hand", "allegro", "--out", str(tmp_path))
+    assert code == 2 and "no shipped geodexgrasp model for hand 'allegro'" in err and "geodexgrasp-shadow" in err
 
 
 def test_console_script_runs():

@@ -11,7 +11,7 @@ import pytest
 import torch
 from PIL import Image
 
-from equigrasp.demo import facing_pose
+from equigrasp.data.synthesis.init import facing_pose
 from equigrasp.errors import InvalidInputError
 from equigrasp.eval import EvalConfig, JudgeOutcome, Progress, Report, evaluate
 from equigrasp.geometry.so3 import exp as so3_exp

@@ -132,3 +132,26 @@ def test_refined_wraps_a_generator():
         Refined(OracleGenerator(start))
     with pytest.raises(InvalidInputError, match="not weights"):
         wrapped.save_pretrained("x")
+
+
+def test_energy_scores_are_minus_the_starting_energy_and_rank_hovering_hands_last():
+    from equigrasp.data.synthesis.init import facing_pose
+    from equigrasp.methods.refine import energy_scores
+
+    hand, obj = get_hand("shadow"), load_object(SPHERE)
+    cloud = sphere_cloud().float()
+    R, t, q = facing_pose(hand, obj, standoff=0.005)
+    away = torch.tensor([0.0, 0.03, 0.08])  # moved off the sphere along +x: the contacts hover
+    grasps = Grasp("shadow", R.expand(3, -1, -1), t + away[:, None] * torch.tensor([1.0, 0, 0]),
+                   q.expand(3, -1), hand.joint_names)
+    scores = energy_scores(grasps, cloud, hand, CONFIG)
+    assert scores.shape == (3,) and bool((scores[:-1] > scores[1:]).all()), scores
+    # the same number as the synthesiser's energy at its start (no step taken)
+    run = dataclasses.replace(CONFIG, batch_size=3, iterations=1)
+    problem = SynthesisProblem.build(hand, CloudObject(cloud), run, torch.Generator().manual_seed(0))
+    rotation, translation, joints = (v.double() for v in (grasps.rotation, grasps.translation, grasps.joints))
+    contact_index = nearest_contacts(problem, rotation, translation, joints)
+    _, energy, _ = evaluate(problem, encode(rotation, translation, joints, run).float(), contact_index)
+    torch.testing.assert_close(scores, -energy.float(), rtol=1e-4, atol=1e-4)
+    with pytest.raises(InvalidInputError, match="normals"):
+        energy_scores(grasps, cloud[:, :3], hand, CONFIG)

@@ -26,7 +26,8 @@ DEFAULT_MODEL = "geodexgrasp-shadow"
 
 def sample_grasps(object_ref: str | None, model_ref: str = DEFAULT_MODEL, num: int = 64, *, seed: int = 0,
                   points: int | None = None, refine_steps: int = 0):
-    """(grasps, object, seconds): ``num`` grasps of ``model_ref`` for the object (object frame)."""
+    """(grasps, object, seconds): ``num`` grasps of ``model_ref`` for the object (object frame),
+    scored and best first (:func:`score_and_sort`); ``seconds`` is the sampling time alone."""
     from equigrasp.demo import resolve_object
     from equigrasp.methods.refine import REFINE_CONFIG, Refined
     from equigrasp.pretrained import load
@@ -45,7 +46,19 @@ def sample_grasps(object_ref: str | None, model_ref: str = DEFAULT_MODEL, num: i
     start = time.perf_counter()
     grasps = source.sample(cloud, num, generator=generator)
     seconds = time.perf_counter() - start
-    return dataclasses.replace(grasps, object_id=obj.name), obj, seconds
+    return score_and_sort(dataclasses.replace(grasps, object_id=obj.name), cloud, generator), obj, seconds
+
+
+def score_and_sort(grasps, cloud: torch.Tensor, generator: torch.Generator):
+    """``grasps`` with ``scores`` (:func:`~equigrasp.methods.refine.energy_scores` against the
+    cloud, unless the method gave its own), best first."""
+    from equigrasp.hands import get_hand
+    from equigrasp.methods.refine import energy_scores
+
+    if grasps.scores is None:
+        grasps = dataclasses.replace(grasps, scores=energy_scores(grasps, cloud, get_hand(grasps.hand),
+                                                                   generator=generator))
+    return grasps[torch.argsort(grasps.scores, descending=True, stable=True)]
 
 
 def run(args: argparse.Namespace) -> int:

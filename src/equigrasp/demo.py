@@ -1,12 +1,18 @@
-"""The main job until a learned model ships: load the default hand and object, check them, draw them.
+"""The main job, ``equigrasp demo``: grasps for the default object from the default model, judged.
 
-It does not generate grasps: the hand is shown in its canonical open pose, palm toward the
-object, a few centimetres away from it.
+With no arguments it loads the shipped ``geodexgrasp-shadow`` model and the default object (a
+bottle-sized cylinder), samples 64 ShadowHand grasps from a 2048-point surface cloud, ranks them
+by their energy against the cloud, judges every one in the MuJoCo shake test, and writes into
+``./equigrasp-demo/``:
+
+- ``grasps.h5``: the grasps, best score first (docs/grasp-format.md);
+- ``report.md`` / ``report.json``: success, penetration, contacts, diversity, times;
+- ``viewer.html``: the grasps in 3-D with their verdicts (one offline file);
+- ``best.png``: the best three grasps on the object (passing ones first).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Iterator
@@ -16,12 +22,14 @@ import numpy as np
 import torch
 import trimesh
 
-from equigrasp._io import atomic_write
-from equigrasp.hands import HandModel, get_hand
+from equigrasp.errors import UnknownNameError
+from equigrasp.hands import HandModel
 from equigrasp.objects import ObjectModel, load_object, object_set
 
 DEFAULT_HAND = "shadow"
-STANDOFF_M = 0.03
+DEFAULT_METHOD = "geodexgrasp"
+DEFAULT_OUT = "equigrasp-demo"
+BEST_SHOWN = 3
 
 
 def default_object_id() -> str:
@@ -40,34 +48,16 @@ def resolve_object(object_ref: str | None) -> ObjectModel:
     return load_object(object_ref)
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a onto unit vector b."""
-    v, c = np.cross(a, b), float(np.dot(a, b))
-    if c < -1 + 1e-9:  # opposite: turn by pi about any axis orthogonal to a
-        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1 + c)
+def default_model(method: str, hand: str) -> str:
+    """The shipped model of ``method`` for ``hand`` (``<method>-<hand>``), or a clear error."""
+    from equigrasp.pretrained import shipped_models
 
-
-def facing_pose(hand: HandModel, obj: ObjectModel, standoff: float = STANDOFF_M
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Root pose (1,3,3), (1,3) and open joints (1,K) that put the open hand on the object's +x side,
-    approach direction toward the object, its nearest surface point ``standoff`` from the object's
-    bounding box and the centre of its contact pads level with the object's centre."""
-    q = hand.canonical_open_pose()[None]
-    approach = hand.approach_direction.double().numpy()
-    R = torch.from_numpy(_rotation_between(approach, np.array([-1.0, 0, 0]))).float()[None]
-    zero = torch.zeros(1, 3)
-    points = hand.surface_points(R, zero, q)[0]
-    pads = hand.contact_candidates(R, zero, q)[0][0].mean(dim=0)  # centre of the pads and palm
-    lo, hi = obj.bounds
-    centre = (lo + hi) / 2
-    t = torch.tensor([hi[0] + standoff - float(points[:, 0].min()),
-                      centre[1] - float(pads[1]), centre[2] - float(pads[2])],
-                     dtype=torch.float32)[None]
-    return R, t, q
+    name = f"{method}-{hand}"
+    shipped = shipped_models()
+    if name not in shipped:
+        raise UnknownNameError(f"no shipped {method} model for hand {hand!r} (shipped: {', '.join(shipped) or 'none'}); "
+                               f"train one (equigrasp train {method} ...) and pass --model DIR")
+    return name
 
 
 def posed_link_meshes(hand: HandModel, rotation: torch.Tensor, translation: torch.Tensor,
@@ -82,38 +72,76 @@ def posed_link_meshes(hand: HandModel, rotation: torch.Tensor, translation: torc
     return meshes
 
 
-def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None,
-             out_dir: str | os.PathLike = "demo") -> Iterator[str]:
-    """Load, check and draw; yields the lines to print. Writes ``scene.png`` and ``scene.json``."""
+def best_indices(success: np.ndarray, count: int = BEST_SHOWN) -> list[int]:
+    """The first ``count`` grasps (already best score first), passing ones before failing ones."""
+    order = np.argsort(~np.asarray(success, bool), kind="stable")
+    return [int(i) for i in order[:count]]
+
+
+def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_dir: str | os.PathLike = DEFAULT_OUT,
+             *, model: str | None = None, num: int = 64, seed: int = 0, preset: str = "default",
+             refine: int = 0) -> Iterator[str]:
+    """Sample, judge and write the demo's files; yields the lines to print."""
+    from equigrasp.cli_sample import sample_grasps
+    from equigrasp.eval import EvalConfig, diversity, evaluate, shake_judge
+    from equigrasp.hands import get_hand
+    from equigrasp.viz import draw_grasps
+    from equigrasp.viz.viewer import write_viewer
+
+    began = time.perf_counter()
     out = Path(out_dir)
-    start = time.perf_counter()
     hand = get_hand(hand_name)
-    obj = resolve_object(object_id)
-    yield (f"hand {hand.name}: {hand.dof} joints, {len(hand.link_names)} links, "
-           f"{len(hand.surface_link_index)} surface points, {len(hand.contact_link_index)} "
-           f"contact candidates, {len(hand.primitives)} collision primitives")
+    model = model or default_model(DEFAULT_METHOD, hand.name)
+    grasps, obj, sample_seconds = sample_grasps(object_id, model, num, seed=seed, refine_steps=refine)
+    if grasps.hand != hand.name:
+        raise UnknownNameError(f"model {model!r} makes {grasps.hand} grasps, not {hand.name}; pick a model for {hand.name}")
     extents = " x ".join(f"{1000 * e:.0f}" for e in obj.extents)
-    yield f"object {obj.name}: {extents} mm, volume {obj.volume * 1e6:.1f} cm^3"
+    yield f"{len(grasps)} {hand.name} grasps for {obj.name} ({extents} mm) from {model} in {sample_seconds:.2f} s"
+    grasps.save(out / "grasps.h5")
 
-    R, t, q = facing_pose(hand, obj)
-    hand_points = hand.surface_points(R, t, q)[0]
-    clearance = float(obj.signed_distance(hand_points).min())
-    cloud, _ = obj.sample_surface(2048, generator=torch.Generator().manual_seed(0))
-    inside_hand = int((hand.signed_distance(cloud[None].float(), R, t, q) < 0).sum())
-    yield (f"open hand placed {1000 * clearance:.1f} mm from the object surface "
-           f"({inside_hand} object points inside the hand)")
+    judge = shake_judge(preset, progress=True)
+    shake = judge.config
+    config = EvalConfig(friction=shake.friction[0], object_density=shake.object_density,
+                        object_mass=shake.object_mass, progress=False)
+    judge_began = time.perf_counter()
+    report = evaluate(grasps, [obj], judge=judge, n=None, config=config, method=f"{model} on {obj.name}",
+                      settings={"preset": shake.name, "model": model, "seed": seed,
+                                "sample_seconds": round(sample_seconds, 3)})
+    judge_seconds = time.perf_counter() - judge_began
+    report.objects[0].metrics["sample_time_per_grasp_s"] = sample_seconds / len(grasps)
+    report.summary["sample_time_per_grasp_s"] = sample_seconds / len(grasps)
+    per_grasp = report.objects[0].per_grasp
+    success = np.asarray(per_grasp["success"], bool)
+    results = {"success": per_grasp["success"], "penetration_mm": per_grasp["penetration_mm"],
+               "score": grasps.scores.tolist()}
+    write_viewer(out / "viewer.html", grasps, obj.mesh, results=results,
+                 title=f"{len(grasps)} {hand.name} grasps on {obj.name} ({model}, judge: {shake.name})")
+    best = best_indices(success)
+    draw_grasps(out / "best.png", obj.mesh,
+                [posed_link_meshes(hand, grasps.rotation[i:i + 1], grasps.translation[i:i + 1], grasps.joints[i:i + 1])
+                 for i in best],
+                [f"grasp {i}: {'passes' if success[i] else 'fails'}, pen. {per_grasp['penetration_mm'][i]:.1f} mm"
+                 for i in best],
+                title=f"best of {len(grasps)} {hand.name} grasps on {obj.name} ({model})")
+    written = report.write(out)
 
-    picture = out / "scene.png"
-    title = (f"{hand.name} (open pose) beside {obj.name} -- no grasp: "
-             "equigrasp has no trained model yet")
-    from equigrasp.viz import draw_scene
+    s = report.summary
+    every = diversity(grasps)
+    top = success[: max(len(success) // 4, 1)].mean()
+    yield f"judge ({shake.name}) in {judge_seconds:.1f} s:"
+    rows = [("success", f"{100 * s['success_rate']:.1f} % ({int(success.sum())} of {len(success)}); "
+                        f"top quarter by score {100 * top:.1f} %"),
+            ("penetration", f"mean {s['penetration_mean_mm']:.1f} mm, max {s['penetration_max_mm']:.1f} mm"),
+            ("contacts", f"{s['contacts_per_grasp']:.1f} per grasp, {s['fingers_in_contact']:.1f} fingers"),
+            ("diversity", f"joint std {_figure(every['joint_std_rad'], 3)} rad, rotation "
+                          f"{_figure(every['rotation_diversity_deg'], 1)} deg (all grasps)"),
+            ("time", f"sampling {sample_seconds:.2f} s, judging {judge_seconds:.1f} s, "
+                     f"total {time.perf_counter() - began:.1f} s")]
+    for name, value in rows:
+        yield f"  {name:12s} {value}"
+    files = ["grasps.h5", written["markdown"].name, "viewer.html", "best.png"]
+    yield f"wrote {', '.join(str(out / f) for f in files)}"
 
-    draw_scene(picture, obj.mesh, posed_link_meshes(hand, R, t, q), title=title)
-    summary = {
-        "hand": hand.name, "object": obj.name, "joint_names": list(hand.joint_names),
-        "rotation": R[0].tolist(), "translation": t[0].tolist(), "joints": q[0].tolist(),
-        "clearance_m": clearance, "note": "open hand beside the object; not a grasp",
-    }
-    with atomic_write(out / "scene.json", "w") as f:
-        json.dump(summary, f, indent=2)
-    yield f"wrote {picture} and {out / 'scene.json'} in {time.perf_counter() - start:.1f} s"
+
+def _figure(value, digits: int) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"

@@ -94,3 +94,21 @@ def initial_poses(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, ge
     joints = hand.canonical_open_pose().double() + config.joint_jitter * span * noise
     joints = torch.minimum(torch.maximum(joints, limits[:, 0]), limits[:, 1])
     return rotation, translation, joints
+
+
+def facing_pose(hand: HandModel, obj, standoff: float = 0.03) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Root pose (1, 3, 3), (1, 3) and open joints (1, K) that put the open hand on the object's +x
+    side, approach direction toward the object, its nearest surface point ``standoff`` (m) from
+    the object's bounding box and the centre of its contact pads level with the object's centre.
+    ``obj`` needs only ``bounds`` ((2, 3) low and high corners). A fixed, reproducible scene for
+    tests and pictures, not a grasp."""
+    q = hand.canonical_open_pose()[None]
+    R = rotation_between(hand.approach_direction.double(), torch.tensor([[-1.0, 0, 0]], dtype=torch.float64)).float()
+    zero = torch.zeros(1, 3)
+    points = hand.surface_points(R, zero, q)[0]
+    pads = hand.contact_candidates(R, zero, q)[0][0].mean(dim=0)  # centre of the pads and palm
+    lo, hi = obj.bounds
+    centre = (lo + hi) / 2
+    t = torch.tensor([hi[0] + standoff - float(points[:, 0].min()),
+                      centre[1] - float(pads[1]), centre[2] - float(pads[2])], dtype=torch.float32)[None]
+    return R, t, q

@@ -1,0 +1,90 @@
+"""``equigrasp view FILE``: the grasps of a grasp file in 3-D.
+
+    equigrasp view grasps.h5                      # writes grasps.html beside it (offline page)
+    equigrasp view grasps.h5 --object mug.obj --out page.html
+    equigrasp view grasps.h5 --live --port 8080   # viser on 127.0.0.1 (pip install 'equigrasp[live]')
+
+The object is the file's ``object_id`` unless ``--object`` names one. Per-grasp judge results are
+shown when there are any: ``--report report.json`` (from ``equigrasp eval`` or ``sample --judge``),
+else the ``<stem>_report/report.json`` that ``sample --judge`` writes beside the file, else the
+labels of a dataset shard.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from equigrasp.errors import InvalidInputError
+
+SHOWN_BY_DEFAULT = 64
+
+
+def file_results(path: Path, report: str | None) -> dict[str, list]:
+    """Per-grasp results for a grasp file (see the module docstring); {} when there are none."""
+    from equigrasp.viz.viewer import report_results
+
+    if report is not None:
+        return report_results(report)
+    beside = path.with_name(path.stem + "_report") / "report.json"
+    if beside.exists():
+        return report_results(beside)
+    results: dict[str, list] = {}
+    with h5py.File(path, "r") as f:
+        if "labels/success" in f:
+            results["success"] = np.asarray(f["labels/success"], bool).tolist()
+        if "metrics/penetration" in f:
+            results["penetration_mm"] = (1000 * np.asarray(f["metrics/penetration"], float)).tolist()
+    return results
+
+
+def run(args: argparse.Namespace) -> int:
+    from equigrasp.demo import resolve_object
+    from equigrasp.grasp import Grasp
+    from equigrasp.viz.viewer import write_viewer
+
+    path = Path(args.grasps)
+    grasps = Grasp.load(path)
+    object_ref = args.object if args.object is not None else grasps.object_id
+    if object_ref is None:
+        raise InvalidInputError(f"{path} names no object (no object_id attribute); pass --object ID|PATH")
+    obj = resolve_object(object_ref)
+    results = file_results(path, args.report)
+    if results and len(next(iter(results.values()))) != len(grasps):
+        raise InvalidInputError(f"the judge results have {len(next(iter(results.values())))} entries for "
+                                f"{len(grasps)} grasps in {path}; pass the report of this file with --report")
+    count = min(len(grasps), args.num)
+    grasps, results = grasps[:count], {k: v[:count] for k, v in results.items()}
+    if args.live:
+        from equigrasp.viz.live import LiveViewer
+
+        viewer = LiveViewer(grasps, obj.mesh, results=results, host=args.host, port=args.port)
+        print(f"showing {count} grasps on http://{args.host}:{viewer.port} (Ctrl-C stops)")
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            viewer.stop()
+        return 0
+    out = Path(args.out) if args.out else path.with_suffix(".html")
+    write_viewer(out, grasps, obj.mesh, results=results,
+                 title=f"{count} {grasps.hand} grasps on {obj.name}")
+    print(f"wrote {out} ({count} of the file's grasps; open it in a browser, it needs no network)")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("view", help="show a grasp file's grasps in 3-D (offline HTML page, or --live)")
+    p.add_argument("grasps", help="grasp file (.h5), e.g. from `equigrasp sample` or a dataset shard")
+    p.add_argument("--object", default=None, help="object id or mesh file (default: the file's object_id)")
+    p.add_argument("--report", default=None, help="report.json with per-grasp judge results")
+    p.add_argument("--num", type=int, default=SHOWN_BY_DEFAULT, help=f"grasps shown, from the first ({SHOWN_BY_DEFAULT})")
+    p.add_argument("--out", default=None, help="page to write (default: the grasp file with .html)")
+    p.add_argument("--live", action="store_true", help="serve with viser instead of writing a page")
+    p.add_argument("--host", default="127.0.0.1", help="--live address (127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="--live port (8080)")
+    p.set_defaults(run=run)
