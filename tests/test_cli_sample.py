@@ -46,3 +46,30 @@ def test_sample_refuses_bad_requests_clearly(model_dir, tmp_path, capsys):
     assert "--num must be a positive integer" in capsys.readouterr().err
     assert main(["sample", "--model", str(model_dir), "--num", "2", "--out", str(tmp_path / "g.txt")]) == 2
     assert "ending in .h5" in capsys.readouterr().err
+
+
+def test_sample_takes_a_point_cloud_and_refuses_to_judge_it(model_dir, tmp_path, capsys):
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    normals = rng.normal(size=(1500, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    np.save(tmp_path / "ball.npy", 40.0 * normals)  # millimetres, no normals
+    out = tmp_path / "g.h5"
+    assert main(["sample", "--object", str(tmp_path / "ball.npy"), "--num", "4", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "millimetres" in printed and "normals: estimated" in printed and "best score first" in printed
+    grasps = Grasp.load(out)
+    assert grasps.object_id == "file/ball" and bool((grasps.scores[:-1] >= grasps.scores[1:]).all())
+    # the shipped model's hands are at the 40 mm ball: the cloud was read in metres after the unit guess
+    assert float(grasps.translation.norm(dim=1).max()) < 0.5
+    assert main(["sample", "--model", str(model_dir), "--object", str(tmp_path / "ball.npy"), "--judge",
+                 "--out", str(out)]) == 2
+    assert "needs its mesh" in capsys.readouterr().err
+
+
+def test_sample_names_hands_and_methods_without_a_model(model_dir, tmp_path, capsys):
+    assert main(["sample", "--model", str(model_dir), "--hand", "allegro", "--out", str(tmp_path / "g.h5")]) == 2
+    assert "makes shadow grasps, not allegro" in capsys.readouterr().err
+    assert main(["sample", "--method", "gdn", "--out", str(tmp_path / "g.h5")]) == 2
+    assert "no shipped gdn model for hand 'shadow'" in capsys.readouterr().err

@@ -2,10 +2,12 @@
 
     equigrasp sample --object primitives/cylinder_r030_h120 --num 64 --out grasps.h5 [--judge]
 
-The object is a built-in id or a mesh file (metres); the model sees an oriented cloud of
-``--points`` surface samples (default: the model's ``num_points``). ``--refine K`` runs K
+The object is a built-in id, a mesh, a point cloud or a depth image with its intrinsics
+(:mod:`equigrasp.objects.inputs`); the model sees an oriented cloud of ``--points`` points
+(default: the model's ``num_points``) and the grasps come back in the input's frame, scored and
+best first. ``--refine K`` runs K
 synthesis steps on the sampled grasps against that cloud (:mod:`equigrasp.methods.refine`).
-``--judge`` then runs the shake test and writes its report beside the file.
+``--judge`` then runs the shake test (meshes only) and writes its report beside the file.
 """
 
 from __future__ import annotations
@@ -22,31 +24,42 @@ import torch
 from equigrasp.errors import InvalidInputError, require
 
 DEFAULT_MODEL = "geodexgrasp-shadow"
+MAX_NUM = 100_000
 
 
-def sample_grasps(object_ref: str | None, model_ref: str = DEFAULT_MODEL, num: int = 64, *, seed: int = 0,
-                  points: int | None = None, refine_steps: int = 0):
-    """(grasps, object, seconds): ``num`` grasps of ``model_ref`` for the object (object frame),
-    scored and best first (:func:`score_and_sort`); ``seconds`` is the sampling time alone."""
-    from equigrasp.demo import resolve_object
+def sample_grasps(object_ref: str | None, model_ref: str | None = DEFAULT_MODEL, num: int = 64, *, seed: int = 0,
+                  points: int | None = None, refine_steps: int = 0, units: str = "auto",
+                  intrinsics: str | None = None, mask: str | None = None, hand: str | None = None,
+                  method: str = "geodexgrasp"):
+    """(grasps, object input, seconds): ``num`` grasps for the object (its frame), scored and best
+    first (:func:`score_and_sort`); ``seconds`` is the sampling time alone.
+
+    ``object_ref`` is anything :func:`~equigrasp.objects.inputs.load_input` reads (an id, a mesh,
+    a cloud, a depth image with ``intrinsics``); ``model_ref`` None picks the shipped model of
+    ``method`` for ``hand`` (default shadow); a ``hand`` the model is not for is refused."""
+    from equigrasp.demo import default_model
     from equigrasp.methods.refine import REFINE_CONFIG, Refined
+    from equigrasp.objects.inputs import load_input
     from equigrasp.pretrained import load
 
     require(isinstance(num, int) and num >= 1, f"--num must be a positive integer, got {num!r}")
+    require(num <= MAX_NUM, f"--num is at most {MAX_NUM:,} per call, got {num:,}; call again with other seeds")
     require(refine_steps >= 0, f"--refine must be >= 0 steps, got {refine_steps}")
-    obj = resolve_object(object_ref)
+    model_ref = model_ref or default_model(method, hand or "shadow")
     model = load(model_ref)
+    model_hand = getattr(getattr(model, "config", None), "hand", None)
+    require(hand is None or model_hand in (None, hand),
+            f"model {model_ref} makes {model_hand} grasps, not {hand}; drop --hand or pick a {hand} model")
     points = points or getattr(getattr(model, "config", None), "num_points", 2048)
-    require(points >= 16, f"--points must be at least 16, got {points}")
     generator = torch.Generator().manual_seed(seed)
-    p, n = obj.sample_surface(points, generator=generator)
-    cloud = torch.cat([p.float(), torch.nn.functional.normalize(n.float(), dim=-1)], dim=1)
+    given = load_input(object_ref, points=points, generator=generator, units=units, intrinsics=intrinsics, mask=mask)
     source = model if refine_steps == 0 else Refined(
         model, dataclasses.replace(REFINE_CONFIG, iterations=refine_steps))
     start = time.perf_counter()
-    grasps = source.sample(cloud, num, generator=generator)
+    grasps = source.sample(given.cloud, num, generator=generator)
     seconds = time.perf_counter() - start
-    return score_and_sort(dataclasses.replace(grasps, object_id=obj.name), cloud, generator), obj, seconds
+    grasps = score_and_sort(dataclasses.replace(grasps, object_id=given.name), given.cloud, generator)
+    return grasps, given, seconds
 
 
 def score_and_sort(grasps, cloud: torch.Tensor, generator: torch.Generator):
@@ -65,36 +78,51 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix not in (".h5", ".hdf5"):
         raise InvalidInputError(f"--out must be an HDF5 grasp file ending in .h5, got {out}")
-    grasps, obj, seconds = sample_grasps(args.object, args.model, args.num, seed=args.seed, points=args.points,
-                                         refine_steps=args.refine)
+    grasps, given, seconds = sample_grasps(
+        args.object, args.model, args.num, seed=args.seed, points=args.points, refine_steps=args.refine,
+        units=args.units, intrinsics=args.intrinsics, mask=args.mask, hand=args.hand, method=args.method)
+    if args.judge and given.object is None:
+        raise InvalidInputError(f"--judge simulates the object, which needs its mesh; {args.object} is a {given.kind} "
+                                "(sample without --judge, or give the mesh)")
     out.parent.mkdir(parents=True, exist_ok=True)
     grasps.save(out)
-    summary = {"object": obj.name, "hand": grasps.hand, "model": args.model, "grasps": len(grasps),
-               "seconds": round(seconds, 3), "grasps_per_second": round(len(grasps) / seconds, 1), "file": str(out)}
+    model = args.model or f"{args.method}-{grasps.hand}"
+    summary = {"object": given.name, "input": given.kind, "hand": grasps.hand, "model": model, "grasps": len(grasps),
+               "seconds": round(seconds, 3), "grasps_per_second": round(len(grasps) / seconds, 1), "file": str(out),
+               "notes": list(given.notes)}
     if args.judge:
-        from equigrasp.eval.cli import run_eval_command
+        from equigrasp.eval.cli import judge_grasps
 
         report_dir = out.with_name(out.stem + "_report")
-        object_ref = args.object if args.object and Path(args.object).exists() else obj.name  # a mesh file as given
-        run_eval_command(out, object_ref, preset=args.preset, out_dir=report_dir, stdout=io.StringIO())
-        report = json.loads((report_dir / "report.json").read_text())["summary"]
-        summary |= {"success_rate": report.get("success_rate"), "penetration_mean_mm": report.get("penetration_mean_mm"),
-                    "report": str(report_dir)}
+        report = judge_grasps(grasps, given.object, preset=args.preset, method=out.name,
+                              settings={"grasps_file": str(out), "model": model})
+        report.write(report_dir)
+        summary |= {"success_rate": report.summary.get("success_rate"),
+                    "penetration_mean_mm": report.summary.get("penetration_mean_mm"), "report": str(report_dir)}
     if args.json:
         print(json.dumps(summary, indent=1))
-    else:
-        print(f"{summary['grasps']} {summary['hand']} grasps for {summary['object']} from {summary['model']} "
-              f"in {summary['seconds']:.2f} s ({summary['grasps_per_second']:.0f} grasps/s) -> {out}")
-        if args.judge:
-            print(f"judge ({args.preset}): success {100 * summary['success_rate']:.1f} %, mean penetration "
-                  f"{summary['penetration_mean_mm']:.1f} mm; report in {summary['report']}")
+        return 0
+    for note in given.notes:
+        print(note)
+    print(f"{summary['grasps']} {summary['hand']} grasps for {summary['object']} from {model} "
+          f"in {summary['seconds']:.2f} s ({summary['grasps_per_second']:.0f} grasps/s), best score first -> {out}")
+    if args.judge:
+        print(f"judge ({args.preset}): success {100 * summary['success_rate']:.1f} %, mean penetration "
+              f"{summary['penetration_mean_mm']:.1f} mm; report in {summary['report']}")
     return 0
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("sample", help="generate grasps for an object with a trained model")
-    p.add_argument("--object", default=None, help="object id or mesh file in metres (default: the demo's cylinder)")
-    p.add_argument("--model", default=DEFAULT_MODEL, help=f"shipped model name or saved folder ({DEFAULT_MODEL})")
+    p.add_argument("--object", default=None,
+                   help="object id, mesh (obj stl ply glb), point cloud (ply npy npz pcd) or depth image (png npy "
+                        "with --intrinsics); default: the demo's cylinder")
+    p.add_argument("--hand", default=None, help="hand (default: the model's; shadow for the shipped model)")
+    p.add_argument("--method", default="geodexgrasp", help="method whose shipped model to use (geodexgrasp)")
+    p.add_argument("--model", default=None, help="model name or saved folder (default: the shipped <method>-<hand>)")
+    p.add_argument("--units", default="auto", help="units of a file: auto (over 2 m across reads as mm), m, cm, mm")
+    p.add_argument("--intrinsics", default=None, help="camera intrinsics JSON for a depth image (fx fy cx cy)")
+    p.add_argument("--mask", default=None, help="object mask for a depth image (non-zero pixels are the object)")
     p.add_argument("--num", type=int, default=64, help="grasps (64)")
     p.add_argument("--out", default="grasps.h5", help="grasp file to write (grasps.h5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cloud and the sampler (0)")

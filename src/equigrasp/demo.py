@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import trimesh
 
-from equigrasp.errors import UnknownNameError
+from equigrasp.errors import InvalidInputError, UnknownNameError
 from equigrasp.hands import HandModel
 from equigrasp.objects import ObjectModel, load_object, object_set
 
@@ -83,7 +83,8 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_di
              refine: int = 0) -> Iterator[str]:
     """Sample, judge and write the demo's files; yields the lines to print."""
     from equigrasp.cli_sample import sample_grasps
-    from equigrasp.eval import EvalConfig, diversity, evaluate, shake_judge
+    from equigrasp.eval import diversity
+    from equigrasp.eval.cli import judge_grasps
     from equigrasp.hands import get_hand
     from equigrasp.viz import draw_grasps
     from equigrasp.viz.viewer import write_viewer
@@ -92,21 +93,20 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_di
     out = Path(out_dir)
     hand = get_hand(hand_name)
     model = model or default_model(DEFAULT_METHOD, hand.name)
-    grasps, obj, sample_seconds = sample_grasps(object_id, model, num, seed=seed, refine_steps=refine)
+    grasps, given, sample_seconds = sample_grasps(object_id, model, num, seed=seed, refine_steps=refine, hand=hand.name)
+    if given.object is None:
+        raise InvalidInputError(f"the demo judges its grasps, which needs a mesh; {object_id} is a {given.kind}: "
+                                "use `equigrasp sample --object ...` for clouds and depth images")
+    obj = given.object
     if grasps.hand != hand.name:
         raise UnknownNameError(f"model {model!r} makes {grasps.hand} grasps, not {hand.name}; pick a model for {hand.name}")
     extents = " x ".join(f"{1000 * e:.0f}" for e in obj.extents)
     yield f"{len(grasps)} {hand.name} grasps for {obj.name} ({extents} mm) from {model} in {sample_seconds:.2f} s"
     grasps.save(out / "grasps.h5")
 
-    judge = shake_judge(preset, progress=True)
-    shake = judge.config
-    config = EvalConfig(friction=shake.friction[0], object_density=shake.object_density,
-                        object_mass=shake.object_mass, progress=False)
     judge_began = time.perf_counter()
-    report = evaluate(grasps, [obj], judge=judge, n=None, config=config, method=f"{model} on {obj.name}",
-                      settings={"preset": shake.name, "model": model, "seed": seed,
-                                "sample_seconds": round(sample_seconds, 3)})
+    report = judge_grasps(grasps, obj, preset=preset, method=f"{model} on {obj.name}",
+                          settings={"model": model, "seed": seed, "sample_seconds": round(sample_seconds, 3)})
     judge_seconds = time.perf_counter() - judge_began
     report.objects[0].metrics["sample_time_per_grasp_s"] = sample_seconds / len(grasps)
     report.summary["sample_time_per_grasp_s"] = sample_seconds / len(grasps)
@@ -115,7 +115,7 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_di
     results = {"success": per_grasp["success"], "penetration_mm": per_grasp["penetration_mm"],
                "score": grasps.scores.tolist()}
     write_viewer(out / "viewer.html", grasps, obj.mesh, results=results,
-                 title=f"{len(grasps)} {hand.name} grasps on {obj.name} ({model}, judge: {shake.name})")
+                 title=f"{len(grasps)} {hand.name} grasps on {obj.name} ({model}, judge: {preset})")
     best = best_indices(success)
     draw_grasps(out / "best.png", obj.mesh,
                 [posed_link_meshes(hand, grasps.rotation[i:i + 1], grasps.translation[i:i + 1], grasps.joints[i:i + 1])
@@ -128,7 +128,7 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_di
     s = report.summary
     every = diversity(grasps)
     top = success[: max(len(success) // 4, 1)].mean()
-    yield f"judge ({shake.name}) in {judge_seconds:.1f} s:"
+    yield f"judge ({preset}) in {judge_seconds:.1f} s:"
     rows = [("success", f"{100 * s['success_rate']:.1f} % ({int(success.sum())} of {len(success)}); "
                         f"top quarter by score {100 * top:.1f} %"),
             ("penetration", f"mean {s['penetration_mean_mm']:.1f} mm, max {s['penetration_max_mm']:.1f} mm"),
