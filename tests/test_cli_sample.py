@@ -12,7 +12,6 @@ from equigrasp.cli import main
 from equigrasp.grasp import Grasp
 from equigrasp.methods.geodexgrasp import GeoDexGrasp, GeoDexGraspConfig
 
-
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
