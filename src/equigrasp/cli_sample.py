@@ -37,7 +37,6 @@ def sample_grasps(object_ref: str | None, model_ref: str | None = DEFAULT_MODEL,
     a cloud, a depth image with ``intrinsics``); ``model_ref`` None picks the shipped model of
     ``method`` for ``hand`` (default shadow); a ``hand`` the model is not for is refused."""
     from equigrasp.demo import default_model
-    from equigrasp.methods.refine import REFINE_CONFIG, Refined
     from equigrasp.objects.inputs import load_input
     from equigrasp.pretrained import load
 
@@ -49,16 +48,28 @@ def sample_grasps(object_ref: str | None, model_ref: str | None = DEFAULT_MODEL,
     model_hand = getattr(getattr(model, "config", None), "hand", None)
     require(hand is None or model_hand in (None, hand),
             f"model {model_ref} makes {model_hand} grasps, not {hand}; drop --hand or pick a {hand} model")
-    points = points or getattr(getattr(model, "config", None), "num_points", 2048)
     generator = torch.Generator().manual_seed(seed)
-    given = load_input(object_ref, points=points, generator=generator, units=units, intrinsics=intrinsics, mask=mask)
-    source = model if refine_steps == 0 else Refined(
-        model, dataclasses.replace(REFINE_CONFIG, iterations=refine_steps))
+    given = load_input(object_ref, points=points or model_points(model), generator=generator, units=units,
+                       intrinsics=intrinsics, mask=mask)
+    grasps, seconds = sample_for(model, given, num, generator, refine_steps=refine_steps)
+    return grasps, given, seconds
+
+
+def model_points(model) -> int:
+    """The cloud size a model was trained on (2048 when it does not say)."""
+    return int(getattr(getattr(model, "config", None), "num_points", 2048))
+
+
+def sample_for(model, given, num: int, generator: torch.Generator, *, refine_steps: int = 0):
+    """(grasps, seconds): ``num`` grasps of ``model`` for an :class:`~equigrasp.objects.inputs.ObjectInput`,
+    optionally refined, scored and best first; ``seconds`` is the sampling time alone."""
+    from equigrasp.methods.refine import REFINE_CONFIG, Refined
+
+    source = model if refine_steps == 0 else Refined(model, dataclasses.replace(REFINE_CONFIG, iterations=refine_steps))
     start = time.perf_counter()
     grasps = source.sample(given.cloud, num, generator=generator)
     seconds = time.perf_counter() - start
-    grasps = score_and_sort(dataclasses.replace(grasps, object_id=given.name), given.cloud, generator)
-    return grasps, given, seconds
+    return score_and_sort(dataclasses.replace(grasps, object_id=given.name), given.cloud, generator), seconds
 
 
 def score_and_sort(grasps, cloud: torch.Tensor, generator: torch.Generator):

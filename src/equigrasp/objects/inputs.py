@@ -131,35 +131,45 @@ def _surface_cloud(obj, points: int, generator: torch.Generator) -> torch.Tensor
 
 
 def _mesh_input(path: Path, points: int, generator: torch.Generator, units: str) -> ObjectInput:
-    from equigrasp.objects import ObjectModel
     from equigrasp.objects.validate import read_mesh_file
 
+    return mesh_input(read_mesh_file(path), name=f"file/{path.stem}", label=path.name, points=points,
+                      generator=generator, units=units)
+
+
+def mesh_input(mesh, *, name: str, points: int, generator: torch.Generator, units: str = "auto",
+               label: str | None = None) -> ObjectInput:
+    """An :class:`ObjectInput` from a triangle mesh in ``units`` (``auto``: see the module),
+    repaired and checked as :class:`~equigrasp.objects.ObjectModel` does; ``label`` names it in errors."""
+    from equigrasp.objects import ObjectModel
+
+    label = label or name
     notes: list[str] = []
-    vertices = read_mesh_file(path).vertices  # the file's own units
-    require(len(vertices) > 0, f"{path.name} has no vertices; export the object as a triangle mesh")
-    extent = float(np.ptp(vertices, axis=0).max())
+    require(len(mesh.vertices) > 0 and len(mesh.faces) > 0, f"{label} has no triangles; give a triangle mesh")
+    extent = float(np.ptp(np.asarray(mesh.vertices), axis=0).max())
     if units == "auto":
-        units = _auto_units(extent, notes, path)
-    _check_size(extent, units, path)
-    obj = ObjectModel.from_file(path, units=units)
+        units = _auto_units(extent, notes, label)
+    _check_size(extent, units, label)
+    mesh = mesh.copy()
+    mesh.apply_scale(UNITS[units])
+    obj = ObjectModel.from_trimesh(mesh, name)
     return ObjectInput(obj.name, _surface_cloud(obj, points, generator), obj, "mesh", tuple(notes))
 
 
-def _auto_units(extent: float, notes: list[str], path: Path) -> str:
+def _auto_units(extent: float, notes: list[str], label: str) -> str:
     if extent > LARGEST_OBJECT_M and SMALLEST_OBJECT_M <= extent / 1000 <= LARGEST_OBJECT_M:
-        notes.append(f"units: millimetres (auto: {path.name} is {extent:.0f} units across; pass --units m to refuse)")
+        notes.append(f"units: millimetres (auto: {label} is {extent:.0f} units across; pass --units m to refuse)")
         return "mm"
-    _check_size(extent, "m", path)
     return "m"
 
 
-def _check_size(extent: float, units: str, path: Path) -> None:
+def _check_size(extent: float, units: str, label: str) -> None:
     metres = extent * UNITS[units]
     if metres > LARGEST_OBJECT_M:
-        raise InvalidInputError(f"{path.name} is {metres:.1f} m across in {units}: that looks like millimetres; "
+        raise InvalidInputError(f"{label} is {metres:.1f} m across in {units}: that looks like millimetres; "
                                 "pass --units mm (or mask the object out of a larger scene)")
     if metres < SMALLEST_OBJECT_M:
-        raise InvalidInputError(f"{path.name} is {1000 * metres:.2f} mm across in {units}: too small for a hand; "
+        raise InvalidInputError(f"{label} is {1000 * metres:.2f} mm across in {units}: too small for a hand; "
                                 "check --units (m, cm, mm)")
 
 
@@ -291,23 +301,38 @@ def _depth_points(path: Path, intrinsics: Path, mask: Path | None) -> tuple[np.n
 
 def _cloud_input(path: Path, xyz, normals, points: int, generator: torch.Generator, units: str, kind: str,
                  notes: list[str]) -> ObjectInput:
-    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3) if np.size(xyz) else np.zeros((0, 3))
+    return cloud_input(xyz, normals, name=f"file/{path.stem}", label=path.name, points=points, generator=generator,
+                       units=units, kind=kind, notes=notes)
+
+
+def cloud_input(xyz, normals=None, *, name: str, points: int, generator: torch.Generator, units: str = "auto",
+                kind: str = "cloud", label: str | None = None, notes: list[str] | tuple[str, ...] = ()) -> ObjectInput:
+    """An :class:`ObjectInput` from (N, 3) points in ``units`` and optional (N, 3) normals: checked
+    (finite, 128 to 5M points, a hand-sized object), subsampled to ``points`` and given normals
+    when it has none (see the module). ``label`` names it in errors."""
+    label, notes = label or name, list(notes)
+    try:
+        xyz = np.asarray(xyz, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{label}: the points are not a numeric (N, 3) array ({exc})") from None
+    xyz = np.zeros((0, 3)) if xyz.size == 0 else xyz
+    require(xyz.ndim == 2 and xyz.shape[1] == 3, f"{label}: points must be (N, 3), got shape {xyz.shape}")
     count = len(xyz)
-    require(count > 0, f"{path.name} has no points" + (" inside the mask with a valid depth" if kind == "depth" else ""))
+    require(count > 0, f"{label} has no points" + (" inside the mask with a valid depth" if kind == "depth" else ""))
     bad = ~np.isfinite(xyz).all(axis=1)
-    require(not bad.any(), f"{path.name} has {int(bad.sum())} of {count} points with NaN or infinite coordinates; "
+    require(not bad.any(), f"{label} has {int(bad.sum())} of {count} points with NaN or infinite coordinates; "
                            "drop them before sampling")
-    require(count >= MIN_POINTS, f"{path.name} has {count} points; too sparse for a grasp: give at least {MIN_POINTS}")
-    require(count <= MAX_POINTS, f"{path.name} has {count:,} points; downsample it to at most {MAX_POINTS:,}")
+    require(count >= MIN_POINTS, f"{label} has {count} points; too sparse for a grasp: give at least {MIN_POINTS}")
+    require(count <= MAX_POINTS, f"{label} has {count:,} points; downsample it to at most {MAX_POINTS:,}")
     extent = float(np.ptp(xyz, axis=0).max())
     if units == "auto":
-        units = _auto_units(extent, notes, path) if kind == "cloud" else "m"
-    _check_size(extent, units, path)
+        units = _auto_units(extent, notes, label) if kind == "cloud" else "m"
+    _check_size(extent, units, label)
     xyz = xyz * UNITS[units]
     if normals is not None:
         normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
         require(len(normals) == count and np.isfinite(normals).all() and (np.linalg.norm(normals, axis=1) > 1e-9).all(),
-                f"{path.name}'s normals are missing, non-finite or zero for some points; fix or drop them")
+                f"{label}'s normals are missing, non-finite or zero for some points; fix or drop them")
     if len(xyz) > points:
         keep = torch.randperm(len(xyz), generator=generator)[:points].numpy()
         xyz, normals = xyz[keep], None if normals is None else normals[keep]
@@ -317,7 +342,7 @@ def _cloud_input(path: Path, xyz, normals, points: int, generator: torch.Generat
         notes.append("normals: estimated from 16 neighbours, " + ("toward the camera" if kind == "depth"
                                                                     else "away from the centroid"))
     cloud = torch.from_numpy(np.concatenate([xyz, normals / np.linalg.norm(normals, axis=1, keepdims=True)], 1))
-    return ObjectInput(f"file/{path.stem}", cloud.float(), None, kind, tuple(notes))
+    return ObjectInput(name, cloud.float(), None, kind, tuple(notes))
 
 
 def estimate_normals(xyz: np.ndarray, *, viewpoint: np.ndarray | None = None,

@@ -1,0 +1,294 @@
+"""``equigrasp serve``: grasps over HTTP, as JSON, with an OpenAPI document.
+
+    equigrasp serve                       # http://127.0.0.1:8000, the shipped models
+    curl -s localhost:8000/health
+    curl -s localhost:8000/v1/models
+    curl -s -X POST localhost:8000/v1/grasps -H 'content-type: application/json' \\
+         -d '{"object": "primitives/sphere_r040", "num": 8}'
+
+``POST /v1/grasps`` takes an object as ``points`` ((N, 3) or (N, 6) with normals), a ``mesh``
+(``vertices``, ``faces``) or a built-in ``object`` id, and returns the grasps in that object's
+frame, best score first, judged in the shake test on request (meshes and ids only). The schema is
+at ``/openapi.json`` (no interactive docs page: it would load scripts from a CDN).
+
+Models load once and stay loaded. Work runs on ``workers`` threads; up to ``queue`` more requests
+wait, and one beyond that is answered 429 at once. Bodies over ``max_body_bytes`` get 413, clouds,
+meshes and grasp counts over their limits 400, and a request not answered within ``timeout_s``
+503. Every error is ``{"error": message}`` with the message the CLI would print. It binds to
+127.0.0.1 unless told otherwise: there is no authentication.
+"""
+
+import asyncio
+import dataclasses
+import json
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import torch
+
+from equigrasp import __version__
+from equigrasp.errors import (
+    EquigraspError,
+    InvalidInputError,
+    MissingExtraError,
+    UnknownNameError,
+    require,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class ServiceLimits:
+    """What one request may ask for, and how much work the service takes on."""
+
+    max_points: int = 200_000
+    max_faces: int = 200_000
+    max_num: int = 1024
+    max_judged: int = 64
+    max_body_bytes: int = 16 * 1024 * 1024
+    timeout_s: float = 120.0
+    workers: int = 1
+    queue: int = 16
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            minimum = 0 if field.name == "queue" else 1
+            require(value >= minimum, f"ServiceLimits.{field.name} must be >= {minimum}, got {value}")
+
+
+class Busy(Exception):
+    """The queue is full."""
+
+
+class GraspService:
+    """The models, the worker threads and the queue behind the HTTP app.
+
+    Args:
+        limits: request and queue limits.
+        models: name -> a loaded model or a saved folder, served besides the shipped models
+            (requests name models; they never name paths).
+        preload: shipped model names loaded at start, so the first request does not wait.
+    """
+
+    def __init__(self, limits: ServiceLimits = ServiceLimits(), *, models: dict | None = None,
+                 preload: tuple[str, ...] = ()):
+        from equigrasp.pretrained import load
+
+        self.limits = limits
+        self._extra = {name: load(m) if isinstance(m, str) or hasattr(m, "__fspath__") else m
+                       for name, m in (models or {}).items()}
+        self._models: dict[str, object] = dict(self._extra)
+        self._model_lock = threading.Lock()
+        self._executor = ThreadPoolExecutor(limits.workers, thread_name_prefix="equigrasp-worker")
+        self._count_lock = threading.Lock()
+        self.running = 0
+        self.waiting = 0
+        for name in preload:
+            self.model(name)
+
+    # ------------------------------------------------------------------ models
+
+    def model_names(self) -> list[str]:
+        from equigrasp.pretrained import shipped_models
+
+        return sorted(set(shipped_models()) | set(self._extra))
+
+    def model(self, name: str):
+        """The model ``name`` (a shipped one or one given at start), loaded on first use."""
+        from equigrasp.pretrained import load
+
+        with self._model_lock:
+            if name not in self._models:
+                if name not in self.model_names():
+                    raise UnknownNameError(f"no model {name!r}; served: {', '.join(self.model_names()) or 'none'}")
+                self._models[name] = load(name)
+            return self._models[name]
+
+    def describe(self) -> list[dict]:
+        """One row per served model: name, method, hand, cloud size, whether loaded, parameters."""
+        from equigrasp.pretrained import SHIPPED_DIR
+
+        rows = []
+        for name in self.model_names():
+            loaded = self._models.get(name)
+            if loaded is not None:
+                config = getattr(loaded, "config", None)
+                method = type(loaded).__name__.lower()
+                hand, points = getattr(config, "hand", None), getattr(config, "num_points", None)
+            else:  # a shipped model not loaded yet: its config file says what it is
+                saved = json.loads((SHIPPED_DIR / name / "config.json").read_text())
+                method, hand, points = saved.get("method"), saved["config"].get("hand"), saved["config"].get("num_points")
+            parameters = None
+            if isinstance(loaded, torch.nn.Module):
+                parameters = sum(p.numel() for p in loaded.parameters())
+            rows.append({"name": name, "method": method, "hand": hand, "num_points": points,
+                         "loaded": loaded is not None, "parameters": parameters})
+        return rows
+
+    # ------------------------------------------------------------------ queue
+
+    def submit(self, fn) -> Future:
+        """Run ``fn`` on a worker; :class:`Busy` when ``workers + queue`` requests are already in."""
+        with self._count_lock:
+            if self.running + self.waiting >= self.limits.workers + self.limits.queue:
+                raise Busy()
+            self.waiting += 1
+
+        def job():
+            with self._count_lock:
+                self.waiting -= 1
+                self.running += 1
+            try:
+                return fn()
+            finally:
+                with self._count_lock:
+                    self.running -= 1
+
+        return self._executor.submit(job)
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+    # ------------------------------------------------------------------ work
+
+    def grasps(self, request: dict) -> dict:
+        """The answer to one ``POST /v1/grasps`` body (already schema-checked)."""
+        from equigrasp.cli_sample import model_points, sample_for
+        from equigrasp.demo import default_model
+        from equigrasp.objects.inputs import cloud_input, load_input, mesh_input
+
+        limits = self.limits
+        num, judge = request["num"], request["judge"]
+        require(num <= limits.max_num, f"num is at most {limits.max_num} per request, got {num}")
+        require(not judge or num <= limits.max_judged,
+                f"judged requests take at most {limits.max_judged} grasps (the shake test takes ~0.1 s each), got {num}")
+        given_kinds = [k for k in ("points", "mesh", "object") if request.get(k) is not None]
+        require(len(given_kinds) == 1, "give exactly one of points, mesh or object, got "
+                                       f"{', '.join(given_kinds) or 'none'}")
+        name = request.get("model") or default_model(request["method"], request["hand"])
+        model = self.model(name)
+        model_hand = getattr(getattr(model, "config", None), "hand", None)
+        require(model_hand in (None, request["hand"]),
+                f"model {name} makes {model_hand} grasps, not {request['hand']}")
+        generator = torch.Generator().manual_seed(request["seed"])
+        points = model_points(model)
+        began = time.perf_counter()
+        if request.get("points") is not None:
+            rows = request["points"]
+            require(len(rows) <= limits.max_points, f"points: at most {limits.max_points:,} per request, got {len(rows):,}")
+            width = {len(r) for r in rows}
+            require(width <= {3} or width <= {6}, "points must be rows of 3 (x y z) or 6 (x y z nx ny nz) numbers")
+            xyz = [r[:3] for r in rows]
+            normals = [r[3:] for r in rows] if width == {6} else None
+            given = cloud_input(xyz, normals, name="request/points", label="points", points=points,
+                                generator=generator, units=request["units"])
+        elif request.get("mesh") is not None:
+            import trimesh
+
+            mesh = request["mesh"]
+            require(len(mesh["faces"]) <= limits.max_faces, f"mesh: at most {limits.max_faces:,} faces, got {len(mesh['faces']):,}")
+            try:
+                tri = trimesh.Trimesh(vertices=mesh["vertices"], faces=mesh["faces"], process=False)
+            except Exception as exc:  # ragged or out-of-range faces
+                raise InvalidInputError(f"mesh: vertices must be (V, 3) and faces (F, 3) indices into them ({exc})") from None
+            given = mesh_input(tri, name="request/mesh", label="mesh", points=points, generator=generator,
+                               units=request["units"])
+        else:
+            given = load_input(request["object"], points=points, generator=generator, units=request["units"])
+            require(given.kind == "object", "object must be a built-in object id (send files as points or mesh)")
+        grasps, sample_seconds = sample_for(model, given, num, generator)
+        answer = {"model": name, "hand": grasps.hand, "object": given.name, "frame": "the request's object frame (m)",
+                  "joint_names": list(grasps.joint_names), "notes": list(given.notes)}
+        rows = [{"rotation": grasps.rotation[i].tolist(), "translation": grasps.translation[i].tolist(),
+                 "joints": grasps.joints[i].tolist(), "score": float(grasps.scores[i])} for i in range(len(grasps))]
+        judged = None
+        if judge:
+            require(given.object is not None, "judge needs a mesh or an object id; points have no mesh to simulate")
+            from equigrasp.eval.cli import judge_grasps
+
+            report = judge_grasps(grasps, given.object, preset=request["preset"], method=name)
+            per_grasp = report.objects[0].per_grasp
+            for row, success, depth in zip(rows, per_grasp["success"], per_grasp["penetration_mm"], strict=True):
+                row["success"], row["penetration_mm"] = bool(success), float(depth)
+            judged = {"preset": request["preset"], "success_rate": report.summary["success_rate"],
+                      "penetration_mean_mm": report.summary["penetration_mean_mm"]}
+        answer |= {"grasps": rows, "judge": judged,
+                   "seconds": {"sample": round(sample_seconds, 4), "total": round(time.perf_counter() - began, 4)}}
+        return answer
+
+
+def create_app(service: GraspService):
+    """The FastAPI app serving ``service``."""
+    try:
+        from fastapi import FastAPI, Request
+        from fastapi.exceptions import RequestValidationError
+        from fastapi.responses import JSONResponse
+
+        from equigrasp.service_schema import Error, GraspRequest, GraspResponse
+    except ImportError as exc:
+        raise MissingExtraError("equigrasp serve needs FastAPI and uvicorn: pip install 'equigrasp[serve]'") from exc
+
+    limits = service.limits
+
+    errors = {code: {"model": Error} for code in (400, 413, 422, 429, 503)}
+    app = FastAPI(title="equigrasp", version=__version__, docs_url=None, redoc_url=None,
+                  description="Grasps for robot hands from a point cloud, a mesh or an object id.")
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_request, exc: RequestValidationError):
+        parts = [f"{'.'.join(str(p) for p in e['loc'] if p != 'body') or 'body'}: {e['msg']}" for e in exc.errors()[:5]]
+        return JSONResponse({"error": "invalid request: " + "; ".join(parts)}, status_code=422)
+
+    @app.middleware("http")
+    async def bounded_body(request: Request, call_next):
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > limits.max_body_bytes:
+            return JSONResponse({"error": f"the body is {int(length):,} bytes; the limit is {limits.max_body_bytes:,} "
+                                          "(send fewer points, or a smaller mesh)"}, status_code=413)
+        if length is None and request.method == "POST":
+            return JSONResponse({"error": "send a Content-Length header (chunked bodies are not taken)"}, status_code=411)
+        return await call_next(request)
+
+    @app.get("/health")
+    async def health() -> dict:
+        return {"status": "ok", "version": __version__, "running": service.running, "waiting": service.waiting,
+                "capacity": limits.workers + limits.queue}
+
+    @app.get("/v1/models")
+    async def models() -> list[dict]:
+        return service.describe()
+
+    @app.post("/v1/grasps", response_model=GraspResponse, responses=errors)
+    async def grasps(body: GraspRequest):
+        try:
+            future = service.submit(lambda: service.grasps(body.model_dump()))
+        except Busy:
+            return JSONResponse({"error": f"busy: {limits.workers + limits.queue} requests are already in; "
+                                          "retry shortly"}, status_code=429, headers={"Retry-After": "1"})
+        try:
+            return await asyncio.wait_for(asyncio.wrap_future(future), limits.timeout_s)
+        except asyncio.TimeoutError:
+            return JSONResponse({"error": f"no answer within {limits.timeout_s:g} s; ask for fewer grasps"},
+                                status_code=503)
+        except EquigraspError as exc:
+            return JSONResponse({"error": str(exc)}, status_code=400)
+
+    return app
+
+
+def serve(host: str = "127.0.0.1", port: int = 8000, *, limits: ServiceLimits = ServiceLimits(),
+          models: dict | None = None, preload: tuple[str, ...] = ("geodexgrasp-shadow",)) -> None:
+    """Run the service until interrupted (uvicorn, one process)."""
+    try:
+        import uvicorn
+    except ImportError as exc:
+        raise MissingExtraError("equigrasp serve needs FastAPI and uvicorn: pip install 'equigrasp[serve]'") from exc
+    service = GraspService(limits, models=models, preload=preload)
+    app = create_app(service)
+    print(f"equigrasp {__version__} serving {', '.join(service.model_names())} on http://{host}:{port} "
+          f"(schema: /openapi.json; {limits.workers} worker(s), queue {limits.queue})", flush=True)
+    try:
+        uvicorn.run(app, host=host, port=port, log_level="warning")
+    finally:
+        service.close()
