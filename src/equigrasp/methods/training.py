@@ -160,7 +160,9 @@ def fit(model: torch.nn.Module, dataset, config: TrainConfig, out: str | os.Path
                     "seconds_per_step": seconds}
             _append_log(out / "log.csv", done, epoch, logs)
             if log is not None:
-                log(f"step {done}/{config.steps} epoch {epoch} " + " ".join(f"{k} {v:.4g}" for k, v in logs.items()))
+                eta = round(seconds * (config.steps - done))
+                log(f"step {done}/{config.steps} epoch {epoch} " + " ".join(f"{k} {v:.4g}" for k, v in logs.items())
+                    + f" eta {eta // 60}:{eta % 60:02d}")
             tick, last_logged = time.perf_counter(), done
         if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
             if validate is not None:
