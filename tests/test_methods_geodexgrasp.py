@@ -263,8 +263,15 @@ def test_cli_trains_a_tiny_model(data, tmp_path, capsys):
     code = main(["train", "geodexgrasp", "--data", str(data), "--out", str(tmp_path / "run"), "--config",
                  str(tmp_path / "tiny.json"), "--steps-rotation", "2", "--steps-pose", "2", "--batch-size", "4",
                  "--log-every", "1"])
-    assert code == 0 and "wrote" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert code == 0 and "wrote" in out and "eta 0:0" in out
     assert (tmp_path / "run" / "model" / "model.safetensors").is_file()
+    assert main(["train", "geodexgrasp", "--data", str(data), "--out", str(tmp_path / "run"), "--config",
+                 str(tmp_path / "tiny.json"), "--steps-rotation", "2", "--steps-pose", "2", "--batch-size", "4",
+                 "--json"]) == 0  # finished: resumes to the end at once
+    out, err = capsys.readouterr()
+    summary = json.loads(out)
+    assert summary["model"].endswith("run/model") and summary["parameters"] > 0 and "stage" in err
     assert main(["train", "nomethod", "--data", str(data), "--out", str(tmp_path / "x")]) == 2
 
 

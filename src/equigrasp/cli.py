@@ -131,7 +131,11 @@ def _synth(args: argparse.Namespace) -> int:
                           info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     grasps, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
-    print(f"{len(index['objects'])} objects, {passed}/{grasps} candidates labelled successful -> {args.out}")
+    if args.json:
+        print(json.dumps({"out": args.out, "hand": args.hand, "objects": len(index["objects"]), "grasps": grasps,
+                          "passed": passed}))
+    else:
+        print(f"{len(index['objects'])} objects, {passed}/{grasps} candidates labelled successful -> {args.out}")
     return 0
 
 
@@ -212,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-rounds", type=int, default=1, help="at most this many rounds per object (1)")
     p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
+    p.add_argument("--json", action="store_true", help="one JSON summary on stdout (progress stays on stderr)")
     p.set_defaults(run=_synth)
 
     p = sub.add_parser("card", help="write a dataset folder's card (Markdown) from its shards")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 
 from equigrasp.errors import InvalidInputError
@@ -80,13 +81,18 @@ def _train(args: argparse.Namespace) -> int:
         overrides["hand"] = args.hand
     config = GeoDexGraspConfig.from_dict(overrides)
     steps = {"rotation": args.steps_rotation, "pose": args.steps_pose, "joint": args.steps_joint}
+    log = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
     model = train_geodexgrasp(args.data, args.out, config, _train_config(args, max(steps.values())), steps,
                               encoder=args.encoder, val_split=None if args.val_split == "none" else args.val_split,
                               augment=Augmentation(rotation=True) if args.augment == "rotation" else None,
-                              grasp_fraction=args.grasp_fraction)
+                              grasp_fraction=args.grasp_fraction, log=log)
     params = sum(p.numel() for p in model.parameters())
     if os.environ.get("RANK", "0") == "0":
-        print(f"wrote {args.out}/model ({params:,} parameters)")
+        if args.json:
+            print(json.dumps({"model": f"{args.out}/model", "method": args.method, "hand": config.hand,
+                              "parameters": params, "steps": steps}))
+        else:
+            print(f"wrote {args.out}/model ({params:,} parameters)")
     return 0
 
 
@@ -135,5 +141,6 @@ def add_parsers(sub) -> None:
                    help="split whose loss is checked at every checkpoint; each stage keeps its best weights "
                         "('none': keep the last step) (val)")
     _common(p, steps=False)
+    p.add_argument("--json", action="store_true", help="progress on stderr, one JSON summary on stdout")
     p.set_defaults(run=_train)
 
