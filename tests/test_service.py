@@ -159,3 +159,48 @@ def test_a_full_queue_answers_429(server):
             t.join(timeout=30)
         busy.stop()
         service.close()
+
+
+def test_slow_requests_time_out_and_free_their_place():
+    gate = threading.Event()
+    service = GraspService(ServiceLimits(queue=1, timeout_s=0.5))
+    calls = []
+
+    def slow(request):
+        calls.append(request)
+        gate.wait(30)
+        raise RuntimeError("a bug")
+
+    service.grasps = slow
+    running = Server(service)
+    try:
+        results = []
+        threads = [threading.Thread(target=lambda: results.append(running.request(
+            "/v1/grasps", {"object": "primitives/sphere_r040"}))) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=30)
+        assert sorted(status for status, _ in results) == [503, 503]
+        assert all("no answer within 0.5 s" in answer["error"] for _, answer in results)
+        deadline = time.time() + 10
+        while service.waiting:  # the one still queued was cancelled: its place is free again
+            assert time.time() < deadline, "a cancelled request still holds its queue place"
+            time.sleep(0.02)
+        gate.set()
+        while service.running:
+            assert time.time() < deadline
+            time.sleep(0.02)
+        assert len(calls) == 1, "the request cancelled in the queue must not run"
+        gate.clear()  # now a bug that raises at once: a JSON 500, and the service keeps serving
+        status, answer = running.request("/v1/grasps", {"object": "primitives/sphere_r040"})
+        assert status == 503  # the gate holds it past the timeout again
+        gate.set()
+        service.grasps = lambda request: (_ for _ in ()).throw(RuntimeError("a bug"))
+        status, answer = running.request("/v1/grasps", {"object": "primitives/sphere_r040"})
+        assert (status, answer["error"]) == (500, "internal error (RuntimeError: a bug); please report it")
+        assert running.request("/health")[0] == 200
+    finally:
+        gate.set()
+        running.stop()
+        service.close()

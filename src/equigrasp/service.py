@@ -21,6 +21,7 @@ meshes and grasp counts over their limits 400, and a request not answered within
 import asyncio
 import dataclasses
 import json
+import logging
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -53,8 +54,11 @@ class ServiceLimits:
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            minimum = 0 if field.name == "queue" else 1
-            require(value >= minimum, f"ServiceLimits.{field.name} must be >= {minimum}, got {value}")
+            if field.name == "timeout_s":
+                require(value > 0, f"ServiceLimits.timeout_s must be > 0 seconds, got {value}")
+            else:
+                minimum = 0 if field.name == "queue" else 1
+                require(value >= minimum, f"ServiceLimits.{field.name} must be >= {minimum}, got {value}")
 
 
 class Busy(Exception):
@@ -145,7 +149,14 @@ class GraspService:
                 with self._count_lock:
                     self.running -= 1
 
-        return self._executor.submit(job)
+        def forget_if_cancelled(future: Future) -> None:  # timed out while still waiting: job never ran
+            if future.cancelled():
+                with self._count_lock:
+                    self.waiting -= 1
+
+        future = self._executor.submit(job)
+        future.add_done_callback(forget_if_cancelled)
+        return future
 
     def close(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)
@@ -231,7 +242,7 @@ def create_app(service: GraspService):
 
     limits = service.limits
 
-    errors = {code: {"model": Error} for code in (400, 413, 422, 429, 503)}
+    errors = {code: {"model": Error} for code in (400, 411, 413, 422, 429, 500, 503)}
     app = FastAPI(title="equigrasp", version=__version__, docs_url=None, redoc_url=None,
                   description="Grasps for robot hands from a point cloud, a mesh or an object id.")
 
@@ -273,6 +284,10 @@ def create_app(service: GraspService):
                                 status_code=503)
         except EquigraspError as exc:
             return JSONResponse({"error": str(exc)}, status_code=400)
+        except Exception as exc:  # a bug, not bad input: say so, keep serving
+            logging.getLogger("equigrasp.service").exception("request failed")
+            return JSONResponse({"error": f"internal error ({type(exc).__name__}: {exc}); please report it"},
+                                status_code=500)
 
     return app
 
