@@ -80,3 +80,20 @@ def test_live_viewer_serves_and_moves_the_hand(grasp_file):
         assert viewer.current == 3 and "grasp 3" in viewer.text.content
     finally:
         viewer.stop()
+
+
+def test_grasps_of_a_file_need_the_file_and_clouds_are_shown(tmp_path, capsys):
+    import dataclasses
+
+    from equigrasp.grasp import Grasp
+
+    path = tmp_path / "g.h5"
+    dataclasses.replace(random_grasps("shadow", OBJECT, 3, seed=1), object_id="file/ball").save(path)
+    assert main(["view", str(path)]) == 2
+    assert "pass it with --object PATH" in capsys.readouterr().err
+    points = load_object(OBJECT).mesh.sample(2000) * 1000.0  # a cloud in millimetres
+    np.save(tmp_path / "ball.npy", points)
+    assert main(["view", str(path), "--object", str(tmp_path / "ball.npy"), "--num", "2"]) == 0
+    page = path.with_suffix(".html").read_text()
+    assert '"points": "' in _payload(page) and len(Grasp.load(path)) == 3
+    assert main(["view", str(path), "--object", str(tmp_path / "ball.npy"), "--num", "0"]) == 2

@@ -66,9 +66,13 @@ def test_clouds_in_every_format_with_and_without_normals(tmp_path):
     np.save(tmp_path / "c6.npy", np.concatenate([xyz, normals], 1))
     np.savez(tmp_path / "c.npz", points=xyz, normals=normals)
     trimesh.PointCloud(xyz).export(tmp_path / "c.ply")
-    for name in ("c3.npy", "c6.npy", "c.npz", "c.ply"):
+    with open(tmp_path / "n.ply", "w") as f:  # ASCII, with normals
+        f.write(f"ply\nformat ascii 1.0\nelement vertex {len(xyz)}\nproperty float x\nproperty float y\n"
+                "property float z\nproperty float nx\nproperty float ny\nproperty float nz\nend_header\n")
+        f.write("\n".join(" ".join(f"{v:.6f}" for v in row) for row in np.concatenate([xyz, normals], 1)) + "\n")
+    for name in ("c3.npy", "c6.npy", "c.npz", "c.ply", "n.ply"):
         given = load_input(tmp_path / name, points=1000, generator=gen())
-        assert given.kind == "cloud" and given.object is None and given.name == f"file/{name.split('.')[0]}"
+        assert given.kind == "cloud" and given.object is None and given.name == f"file/{name.split('.')[0]}", name
         check_cloud(given, 1000)
         outward = (given.cloud[:, :3] * given.cloud[:, 3:]).sum(1) / 0.04
         assert float(outward.min()) > 0.9, f"{name}: normals do not point outward"
@@ -98,27 +102,58 @@ def test_pcd_files_are_read_exactly(tmp_path, binary):
     np.testing.assert_allclose(read_normals, normals, atol=1e-6)
 
 
+def test_pcd_padding_and_multi_count_fields(tmp_path):
+    xyz, _ = sphere_points(50)
+    header = ("VERSION 0.7\nFIELDS x y z _ rgb _ hist\nSIZE 4 4 4 1 4 1 4\nTYPE F F F U F U F\n"
+              f"COUNT 1 1 1 4 1 4 3\nWIDTH 50\nHEIGHT 1\nPOINTS 50\nDATA binary\n")
+    row = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("p", "u1", 4), ("rgb", "<f4"), ("q", "u1", 4),
+                    ("hist", "<f4", 3)])
+    data = np.zeros(50, row)
+    data["x"], data["y"], data["z"] = xyz.T
+    data["hist"] = 7.0
+    (tmp_path / "p.pcd").write_bytes(header.encode() + data.tobytes())
+    points, normals = read_pcd(tmp_path / "p.pcd")
+    np.testing.assert_allclose(points, xyz, atol=1e-6)
+    assert normals is None
+
+
 def test_depth_images_with_intrinsics_and_a_mask(tmp_path):
     obj = load_object(SPHERE)
-    camera = DepthCamera.look_at(np.array([0.0, -0.3, 0.0]), width=160, height=120)
-    depth = render_depth(obj, camera).numpy()
+    # fx != fy and an off-centre principal point: a swapped or flipped axis would move the sphere
+    camera = DepthCamera(150.0, 120.0, 70.0, 50.0, 160, 120, DepthCamera.look_at(np.array([0.0, -0.3, 0.0])).T_world_camera)
+    T_world_object = np.eye(4)
+    T_world_object[:3, 3] = camera.T_world_camera[:3, :3] @ np.array([0.03, -0.02, 0.0])  # camera x right, y down
+    depth = render_depth(obj, camera, T_world_object=T_world_object).numpy()
     Image.fromarray(np.round(depth * 1000).astype(np.uint16)).save(tmp_path / "depth.png")
     intrinsics = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy}
     (tmp_path / "camera.json").write_text(json.dumps(intrinsics))
     given = load_input(tmp_path / "depth.png", points=500, generator=gen(), intrinsics=tmp_path / "camera.json")
     assert given.kind == "depth" and given.object is None
-    # camera frame: the sphere's centre is 0.3 m down the optical axis; points on its front half
-    centre = np.array([0.0, 0.0, 0.3])
+    # camera frame: the sphere's centre is 0.3 m down the optical axis, 3 cm right and 2 cm up
+    centre = np.array([0.03, -0.02, 0.3])
     distance = np.linalg.norm(given.cloud[:, :3].numpy() - centre, axis=1)
     np.testing.assert_allclose(distance, 0.04, atol=1.5e-3)  # 1 mm depth quantisation
     toward_camera = (given.cloud[:, 3:].numpy() * -given.cloud[:, :3].numpy()).sum(1)
     assert (toward_camera > 0).all()
-    mask = np.zeros(depth.shape, np.uint8)
-    mask[:, :80] = 255  # the left half of the image only
+    left = int(round(camera.cx + camera.fx * 0.03 / 0.3))  # the image column of the sphere's centre
+    mask = np.zeros(depth.shape + (3,), np.uint8)
+    mask[:, :left, 1] = 255  # the left half of the sphere, marked in green only
     Image.fromarray(mask).save(tmp_path / "mask.png")
     half = load_input(tmp_path / "depth.png", points=200, generator=gen(), intrinsics=tmp_path / "camera.json",
                       mask=tmp_path / "mask.png")
-    assert float(half.cloud[:, 0].max()) < 0.002
+    assert float(half.cloud[:, 0].max()) < 0.032 and float(half.cloud[:, 0].min()) < 0.0
+    np.save(tmp_path / "flat_mask.npy", np.ones(10))
+    with pytest.raises(InvalidInputError, match="must be an"):
+        load_input(tmp_path / "depth.png", points=200, generator=gen(), intrinsics=tmp_path / "camera.json",
+                   mask=tmp_path / "flat_mask.npy")
+    with pytest.raises(InvalidInputError, match="does not apply to depth"):
+        load_input(tmp_path / "depth.png", points=200, generator=gen(), intrinsics=tmp_path / "camera.json", units="cm")
+    (tmp_path / "bad.json").write_text(json.dumps(intrinsics | {"depth_scale": "mm"}))
+    with pytest.raises(InvalidInputError, match="depth_scale must be a positive number"):
+        load_input(tmp_path / "depth.png", points=200, generator=gen(), intrinsics=tmp_path / "bad.json")
+    (tmp_path / "bad.json").write_text(json.dumps(intrinsics | {"fx": "150"}))
+    with pytest.raises(InvalidInputError, match="fx must be a number"):
+        load_input(tmp_path / "depth.png", points=200, generator=gen(), intrinsics=tmp_path / "bad.json")
     Image.fromarray(mask[:60]).save(tmp_path / "small_mask.png")
     with pytest.raises(InvalidInputError, match="must match"):
         load_input(tmp_path / "depth.png", points=200, generator=gen(), intrinsics=tmp_path / "camera.json",
@@ -137,6 +172,9 @@ def test_bad_clouds_are_refused_with_the_fix(tmp_path):
         "sparse.npy": (xyz[:20], "too sparse"),
         "flat.npy": (xyz[:, :2], r"shape \(3000, 2\)"),
     }
+    np.savez(tmp_path / "badnormals.npz", points=xyz, normals=xyz[:, :2])
+    with pytest.raises(InvalidInputError, match=r"normals have shape \(3000, 2\)"):
+        load_input(tmp_path / "badnormals.npz", points=500, generator=gen())
     for name, (array, message) in cases.items():
         np.save(tmp_path / name, array)
         with pytest.raises(InvalidInputError, match=message):

@@ -38,6 +38,6 @@ def test_every_command_at_a_glance_parses():
         for alternative in command.split(" | "):
             words = shlex.split(alternative)
             assert words[0] == "equigrasp", line
-            # "a|b" stands for either value: take the first; [optional] parts are dropped
-            words = [w.split("|")[0] for w in words[1:] if not w.startswith("[") and not w.endswith("]")]
-            parser.parse_args(words)
+            # "[...]" marks an option (parsed like the rest), "a|b" either value (the first is taken)
+            words = [w.strip("[]").split("|")[0] for w in words[1:]]
+            parser.parse_args([w for w in words if w])

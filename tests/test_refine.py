@@ -155,3 +155,10 @@ def test_energy_scores_are_minus_the_starting_energy_and_rank_hovering_hands_las
     torch.testing.assert_close(scores, -energy.float(), rtol=1e-4, atol=1e-4)
     with pytest.raises(InvalidInputError, match="normals"):
         energy_scores(grasps, cloud[:, :3], hand, CONFIG)
+    import equigrasp.methods.refine as refine_module
+
+    refine_module.SCORE_CHUNK, chunk = 2, refine_module.SCORE_CHUNK  # 2 + 1: scored in two chunks
+    try:
+        torch.testing.assert_close(energy_scores(grasps, cloud, hand, CONFIG), scores)
+    finally:
+        refine_module.SCORE_CHUNK = chunk

@@ -120,12 +120,30 @@ def test_bad_requests_get_the_cli_messages(server):
         ({"points": sphere_rows().tolist(), "num": 2, "judge": True}, 400, "judge needs a mesh"),
         ({"object": "primitives/sphere_r040", "hand": "allegro", "num": 2}, 400, "no shipped geodexgrasp model for hand 'allegro'"),
         ({"object": "primitives/sphere_r040", "model": "/etc", "num": 2}, 400, "no model '/etc'"),
+        ({"object": "/etc/hostname", "num": 2}, 400, "not a built-in object id"),
+        ({"object": "datasets/x.npy", "num": 2}, 400, "not a built-in object id"),
+        ({"mesh": {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                   "faces": [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 99]]}, "num": 2}, 400, "face indices must lie in 0..3"),
+        ({"mesh": {"vertices": [[0, 0], [1, 0], [0, 1], [1, 1]], "faces": [[0, 1, 2]] * 4}, "num": 2}, 400,
+         "vertices must be (V >= 4, 3)"),
+        ({"object": "primitives/sphere_r040", "num": 2, "seed": 2**70}, 422, "seed"),
         ({"num": 2}, 400, "exactly one of points, mesh or object"),
         ({"object": "primitives/sphere_r040", "num": 0}, 422, "num"),
     ]
     for body, code, message in cases:
         status, answer = server.request("/v1/grasps", raw=json.dumps(body).encode())
         assert (status, message in answer.get("error", "")) == (code, True), (body, status, answer)
+
+
+def test_a_mesh_in_millimetres(server):
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=40.0)  # mm
+    body = {"mesh": {"vertices": ball.vertices.tolist(), "faces": ball.faces.tolist()}, "num": 2, "judge": True}
+    status, answer = server.request("/v1/grasps", body)
+    assert status == 200, answer
+    assert answer["object"] == "request/mesh" and any("millimetres" in n for n in answer["notes"])
+    assert all(isinstance(g["success"], bool) for g in answer["grasps"])
 
 
 def test_large_bodies_are_refused_before_parsing(server):

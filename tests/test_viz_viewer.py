@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import json
 import re
@@ -67,11 +68,11 @@ def test_results_are_checked_and_made_json_safe(scene):
 
 def test_the_page_is_one_offline_file(scene):
     grasps, mesh = scene
-    html = viewer_html(grasps, mesh, title="a <test> page")
+    html = viewer_html(dataclasses.replace(grasps, object_id="<!--<script>"), mesh, title="a <test> page")
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html), "the page loads something remote"
     assert "a &lt;test&gt; page" in html
     payload = re.search(r'<script id="grasp-data" type="application/json">(.*?)</script>', html, re.S).group(1)
-    assert json.loads(payload)["hand"] == "shadow"
+    assert "<" not in payload and json.loads(payload)["object"]["name"] == "<!--<script>"
 
 
 def test_report_results_reads_an_eval_report(tmp_path):
@@ -108,6 +109,16 @@ def test_the_page_draws_in_headless_chromium(tmp_path, scene):
     pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)[:, 300:]
     orange = (pixels[..., 0] > 150) & (pixels[..., 1] > 70) & (pixels[..., 1] < 190) & (pixels[..., 2] < 110)
     assert orange.mean() > 0.002, f"{orange.mean():.4f} of the canvas is object-coloured"
+    green = (pixels[..., 1] > pixels[..., 0] + 25) & (pixels[..., 1] > pixels[..., 2] + 15)  # grasp 0 passes
+    assert green.mean() > 0.002, f"{green.mean():.4f} of the canvas is hand-coloured"
+
+
+@pytest.mark.slow
+def test_a_cloud_is_drawn_as_dots(tmp_path, scene):
+    grasps, mesh = scene
+    path = write_viewer(tmp_path / "cloud.html", grasps, np.asarray(mesh.sample(3000)))
+    status, errors, png = load_page(path.resolve().as_uri(), tmp_path)
+    assert (status, errors) == ("ready", "") and not screenshot_is_blank(png)
 
 
 @pytest.mark.slow

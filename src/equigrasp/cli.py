@@ -252,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job: grasps for the default object from the shipped model, judged")
     p.add_argument("--hand", default="shadow", help="hand name (see `equigrasp hands`; default shadow)")
-    p.add_argument("--object", default=None, help="object id or mesh file in metres (default: a 60 x 120 mm cylinder)")
+    p.add_argument("--object", default=None, help="object id or mesh file, units guessed (default: a 60 x 120 mm cylinder)")
     p.add_argument("--model", default=None, help="model name or folder (default: the shipped geodexgrasp model of the hand)")
     p.add_argument("--num", type=int, default=64, help="grasps (64)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cloud and the sampler (0)")

@@ -18,10 +18,12 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import torch
 
 from equigrasp.errors import InvalidInputError
 
 SHOWN_BY_DEFAULT = 64
+VIEW_POINTS = 20_000  # dots drawn for a point-cloud object
 
 
 def file_results(path: Path, report: str | None) -> dict[str, list]:
@@ -43,16 +45,23 @@ def file_results(path: Path, report: str | None) -> dict[str, list]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from equigrasp.demo import resolve_object
     from equigrasp.grasp import Grasp
+    from equigrasp.objects.inputs import load_input
     from equigrasp.viz.viewer import write_viewer
 
+    if args.num < 1:
+        raise InvalidInputError(f"--num must be at least 1, got {args.num}")
     path = Path(args.grasps)
     grasps = Grasp.load(path)
     object_ref = args.object if args.object is not None else grasps.object_id
     if object_ref is None:
         raise InvalidInputError(f"{path} names no object (no object_id attribute); pass --object ID|PATH")
-    obj = resolve_object(object_ref)
+    if args.object is None and object_ref.startswith("file/"):
+        raise InvalidInputError(f"{path}'s grasps are for the file {object_ref[5:]!r}; pass it with --object PATH "
+                                "(and --units, --intrinsics as when sampling)")
+    given = load_input(object_ref, points=VIEW_POINTS, generator=torch.Generator().manual_seed(0), units=args.units,
+                       intrinsics=args.intrinsics, mask=args.mask)
+    shape = given.object.mesh if given.object is not None else given.cloud[:, :3].numpy()
     results = file_results(path, args.report)
     if results and len(next(iter(results.values()))) != len(grasps):
         raise InvalidInputError(f"the judge results have {len(next(iter(results.values())))} entries for "
@@ -62,7 +71,9 @@ def run(args: argparse.Namespace) -> int:
     if args.live:
         from equigrasp.viz.live import LiveViewer
 
-        viewer = LiveViewer(grasps, obj.mesh, results=results, host=args.host, port=args.port)
+        if given.object is None:
+            raise InvalidInputError("--live shows meshes; view a cloud's grasps in the offline page (drop --live)")
+        viewer = LiveViewer(grasps, shape, results=results, host=args.host, port=args.port)
         print(f"showing {count} grasps on http://{args.host}:{viewer.port} (Ctrl-C stops)")
         try:
             while True:
@@ -71,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
             viewer.stop()
         return 0
     out = Path(args.out) if args.out else path.with_suffix(".html")
-    write_viewer(out, grasps, obj.mesh, results=results,
-                 title=f"{count} {grasps.hand} grasps on {obj.name}")
+    write_viewer(out, grasps, shape, results=results, title=f"{count} {grasps.hand} grasps on {given.name}")
     print(f"wrote {out} ({count} of the file's grasps; open it in a browser, it needs no network)")
     return 0
 
@@ -80,7 +90,11 @@ def run(args: argparse.Namespace) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("view", help="show a grasp file's grasps in 3-D (offline HTML page, or --live)")
     p.add_argument("grasps", help="grasp file (.h5), e.g. from `equigrasp sample` or a dataset shard")
-    p.add_argument("--object", default=None, help="object id or mesh file (default: the file's object_id)")
+    p.add_argument("--object", default=None,
+                   help="object id, mesh, point cloud or depth image (default: the file's object_id)")
+    p.add_argument("--units", default="auto", help="units of an object file, as for sample (auto)")
+    p.add_argument("--intrinsics", default=None, help="camera intrinsics JSON, for a depth image")
+    p.add_argument("--mask", default=None, help="object mask, for a depth image")
     p.add_argument("--report", default=None, help="report.json with per-grasp judge results")
     p.add_argument("--num", type=int, default=SHOWN_BY_DEFAULT, help=f"grasps shown, from the first ({SHOWN_BY_DEFAULT})")
     p.add_argument("--out", default=None, help="page to write (default: the grasp file with .html)")

@@ -1,7 +1,8 @@
 """The main job, ``equigrasp demo``: grasps for the default object from the default model, judged.
 
 With no arguments it loads the shipped ``geodexgrasp-shadow`` model and the default object (a
-bottle-sized cylinder), samples 64 ShadowHand grasps from a 2048-point surface cloud, ranks them
+bottle-sized cylinder), samples 64 ShadowHand grasps from a surface cloud of the model's size
+(1024 points for the shipped model), ranks them
 by their energy against the cloud, judges every one in the MuJoCo shake test, and writes into
 ``./equigrasp-demo/``:
 

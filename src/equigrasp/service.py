@@ -167,7 +167,7 @@ class GraspService:
         """The answer to one ``POST /v1/grasps`` body (already schema-checked)."""
         from equigrasp.cli_sample import model_points, sample_for
         from equigrasp.demo import default_model
-        from equigrasp.objects.inputs import cloud_input, load_input, mesh_input
+        from equigrasp.objects.inputs import builtin_input, cloud_input, mesh_from_arrays, mesh_input
 
         limits = self.limits
         num, judge = request["num"], request["judge"]
@@ -177,11 +177,11 @@ class GraspService:
         given_kinds = [k for k in ("points", "mesh", "object") if request.get(k) is not None]
         require(len(given_kinds) == 1, "give exactly one of points, mesh or object, got "
                                        f"{', '.join(given_kinds) or 'none'}")
-        name = request.get("model") or default_model(request["method"], request["hand"])
+        hand = request.get("hand")
+        name = request.get("model") or default_model(request["method"], hand or "shadow")
         model = self.model(name)
         model_hand = getattr(getattr(model, "config", None), "hand", None)
-        require(model_hand in (None, request["hand"]),
-                f"model {name} makes {model_hand} grasps, not {request['hand']}")
+        require(hand is None or model_hand in (None, hand), f"model {name} makes {model_hand} grasps, not {hand}")
         generator = torch.Generator().manual_seed(request["seed"])
         points = model_points(model)
         began = time.perf_counter()
@@ -195,19 +195,12 @@ class GraspService:
             given = cloud_input(xyz, normals, name="request/points", label="points", points=points,
                                 generator=generator, units=request["units"])
         elif request.get("mesh") is not None:
-            import trimesh
-
             mesh = request["mesh"]
             require(len(mesh["faces"]) <= limits.max_faces, f"mesh: at most {limits.max_faces:,} faces, got {len(mesh['faces']):,}")
-            try:
-                tri = trimesh.Trimesh(vertices=mesh["vertices"], faces=mesh["faces"], process=False)
-            except Exception as exc:  # ragged or out-of-range faces
-                raise InvalidInputError(f"mesh: vertices must be (V, 3) and faces (F, 3) indices into them ({exc})") from None
-            given = mesh_input(tri, name="request/mesh", label="mesh", points=points, generator=generator,
-                               units=request["units"])
+            given = mesh_input(mesh_from_arrays(mesh["vertices"], mesh["faces"]), name="request/mesh", label="mesh",
+                               points=points, generator=generator, units=request["units"])
         else:
-            given = load_input(request["object"], points=points, generator=generator, units=request["units"])
-            require(given.kind == "object", "object must be a built-in object id (send files as points or mesh)")
+            given = builtin_input(request["object"], points=points, generator=generator)
         grasps, sample_seconds = sample_for(model, given, num, generator)
         answer = {"model": name, "hand": grasps.hand, "object": given.name, "frame": "the request's object frame (m)",
                   "joint_names": list(grasps.joint_names), "notes": list(given.notes)}

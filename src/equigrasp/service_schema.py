@@ -16,11 +16,11 @@ class GraspRequest(BaseModel):
     mesh: Mesh | None = None
     object: str | None = Field(None, description="a built-in object id, e.g. primitives/sphere_r040")
     units: Literal["auto", "m", "cm", "mm"] = Field("auto", description="auto reads > 2 m across as mm")
-    hand: str = "shadow"
+    hand: str | None = Field(None, description="the hand; default: the model's (shadow for the shipped default)")
     method: str = "geodexgrasp"
     model: str | None = Field(None, description="a served model name (GET /v1/models); default <method>-<hand>")
     num: int = Field(64, ge=1, description="grasps; the server sets the most it takes (GET /health, 400 beyond)")
-    seed: int = 0
+    seed: int = Field(0, ge=0, lt=2**63, description="the same body and seed give the same grasps")
     judge: bool = Field(False, description="run the MuJoCo shake test (mesh or object only)")
     preset: Literal["default", "dexgraspbench"] = "default"
 

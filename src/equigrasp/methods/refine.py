@@ -40,6 +40,7 @@ from equigrasp.objects.cloud import CloudObject
 # 1.6 % in the same 300 steps (a scratch run during development, not a bench/ command). On
 # shadow-v1's test objects the shipped model goes from 3.5 % to 5.3 %: BENCHMARKS.md.
 REFINE_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=300)
+SCORE_CHUNK = 512
 
 
 def refine(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisConfig = REFINE_CONFIG, *,
@@ -70,10 +71,13 @@ def energy_scores(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisCon
     require(cloud.shape[1] == 6, "scoring needs normals: give an (N, 6) cloud (points + outward unit normals)")
     generator = torch.Generator().manual_seed(0) if generator is None else generator
     obj = CloudObject(cloud, name=grasps.object_id or "cloud")
-    run = dataclasses.replace(config, batch_size=len(grasps),
-                              num_object_points=min(config.num_object_points, cloud.shape[0]))
-    state = initial_state(SynthesisProblem.build(hand, obj, run, generator), generator, start=grasps)
-    return -state.energy.detach().float()
+    run = dataclasses.replace(config, num_object_points=min(config.num_object_points, cloud.shape[0]))
+    problem = SynthesisProblem.build(hand, obj, run, generator)
+    scores = []
+    for start in range(0, len(grasps), SCORE_CHUNK):  # the energy's gradient is taken too: bound the memory
+        state = initial_state(problem, generator, start=grasps[start:start + SCORE_CHUNK])
+        scores.append(-state.energy.detach().float())
+    return torch.cat(scores)
 
 
 class Refined:

@@ -9,8 +9,8 @@ image), plus the mesh when there is one (the judge needs it).
 - point clouds: ``.ply``, ``.npy`` ((N, 3) or (N, 6) with normals), ``.npz`` (``points`` and
   optionally ``normals``), ``.pcd`` (ASCII or binary; ``x y z`` and optionally
   ``normal_x normal_y normal_z``);
-- depth images: ``.png`` (16-bit, millimetres unless ``depth_scale`` says otherwise) or ``.npy``
-  ((H, W) metres) with a camera-intrinsics JSON (``fx fy cx cy``, or ``K`` as 3 x 3, and
+- depth images: ``.png`` or ``.npy`` (integer values read as millimetres, floats as metres,
+  unless ``depth_scale`` says otherwise) with a camera-intrinsics JSON (``fx fy cx cy``, or ``K`` as 3 x 3, and
   optionally ``depth_scale``: raw units per metre) and an optional mask image (non-zero = object).
 
 Clouds without normals get them from a PCA of each point's 16 nearest neighbours, turned toward
@@ -71,14 +71,15 @@ def load_input(ref: str | os.PathLike | None, *, points: int, generator: torch.G
     require(units == "auto" or units in UNITS, f"--units must be auto, {', '.join(UNITS)}; got {units!r}")
     require(isinstance(points, int) and points >= 16, f"--points must be at least 16, got {points}")
     if ref is None or not _looks_like_path(ref):
-        obj = _builtin(ref)
-        return ObjectInput(obj.name, _surface_cloud(obj, points, generator), obj, "object")
+        return builtin_input(ref, points=points, generator=generator)
     path = Path(ref)
     if not path.is_file():
         raise InvalidInputError(f"{path} does not exist; check the path (or give a built-in object id)")
     suffix = path.suffix.lower()
     if intrinsics is not None or suffix == ".png":
         require(suffix in DEPTH_SUFFIXES, f"a depth image must be .png or .npy, got {path.name}")
+        require(units in ("auto", "m"), f"--units does not apply to depth images ({path.name}); the intrinsics' "
+                                        "depth_scale says what a depth unit is")
         require(intrinsics is not None, f"{path.name} is read as a depth image: pass --intrinsics camera.json "
                                         "(fx, fy, cx, cy)")
         xyz, scale_note = _depth_points(path, Path(intrinsics), None if mask is None else Path(mask))
@@ -91,6 +92,32 @@ def load_input(ref: str | os.PathLike | None, *, points: int, generator: torch.G
         return _cloud_input(path, xyz, normals, points, generator, units, "cloud", [])
     raise InvalidInputError(f"{path.name}: unsupported file type {suffix!r}; give a mesh ({', '.join(MESH_ONLY)}, .ply), "
                             f"a point cloud ({', '.join(CLOUD_SUFFIXES)}) or a depth image (.png/.npy with --intrinsics)")
+
+
+def builtin_input(object_id: str | None, *, points: int, generator: torch.Generator) -> ObjectInput:
+    """An :class:`ObjectInput` of a built-in object id only (never a file: for services)."""
+    require(object_id is None or (isinstance(object_id, str) and not _looks_like_path(object_id)),
+            f"{object_id!r} is not a built-in object id (like primitives/sphere_r040); send files' content instead")
+    obj = _builtin(object_id)
+    return ObjectInput(obj.name, _surface_cloud(obj, points, generator), obj, "object")
+
+
+def mesh_from_arrays(vertices, faces, *, label: str = "mesh"):
+    """A ``trimesh.Trimesh`` from (V, 3) vertices and (F, 3) vertex indices, checked first."""
+    import trimesh
+
+    try:
+        v = np.asarray(vertices, dtype=np.float64)
+        f = np.asarray(faces)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{label}: vertices and faces must be numeric arrays ({exc})") from None
+    require(v.ndim == 2 and v.shape[1] == 3 and len(v) >= 4, f"{label}: vertices must be (V >= 4, 3), got {v.shape}")
+    require(np.isfinite(v).all(), f"{label}: some vertices are NaN or infinite")
+    require(f.ndim == 2 and f.shape[1] == 3 and len(f) >= 4 and np.issubdtype(f.dtype, np.integer),
+            f"{label}: faces must be (F >= 4, 3) integer vertex indices, got {f.shape} of {f.dtype}")
+    require(int(f.min()) >= 0 and int(f.max()) < len(v),
+            f"{label}: face indices must lie in 0..{len(v) - 1}, got {int(f.min())}..{int(f.max())}")
+    return trimesh.Trimesh(vertices=v, faces=f, process=False)
 
 
 def _looks_like_path(ref) -> bool:
@@ -203,9 +230,11 @@ def _read_cloud(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
         cloud = trimesh.load(str(path), process=False)
         vertices = np.asarray(getattr(cloud, "vertices", np.zeros((0, 3))))
-        normals = getattr(cloud, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
-        if normals is not None and {"nx", "ny", "nz"} <= set(normals.dtype.names or ()):
-            return vertices, np.stack([normals["nx"], normals["ny"], normals["nz"]], axis=1).reshape(-1, 3)
+        raw = getattr(cloud, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
+        # binary PLY: a structured array; ASCII PLY: a dict of columns
+        names = set(raw) if isinstance(raw, dict) else set(getattr(getattr(raw, "dtype", None), "names", None) or ())
+        if {"nx", "ny", "nz"} <= names:
+            return vertices, np.stack([np.asarray(raw[k], np.float64).reshape(-1) for k in ("nx", "ny", "nz")], axis=1)
         return vertices, None
     except InvalidInputError:
         raise
@@ -233,11 +262,16 @@ def read_pcd(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:
     n = int(header["POINTS"][0])
     kind = header["DATA"][0].lower()
     require(kind in ("ascii", "binary"), f"{Path(path).name} is PCD '{kind}'; re-save it as ascii or binary")
-    names = [f if c == "1" else f"{f}_{i}" for f, c in zip(fields, counts, strict=True) for i in range(int(c))]
+    fields = [f if f != "_" else f"_pad{i}" for i, f in enumerate(fields)]  # PCL's "_" padding fields
     codes = {("F", "4"): "<f4", ("F", "8"): "<f8", ("U", "1"): "u1", ("U", "2"): "<u2", ("U", "4"): "<u4",
              ("I", "1"): "i1", ("I", "2"): "<i2", ("I", "4"): "<i4"}
-    dtype = np.dtype([(name, codes[(t, s)]) for f, s, t, c in zip(fields, sizes, types, counts, strict=True)
-                      for name in ([f] if c == "1" else [f"{f}_{i}" for i in range(int(c))])])
+    try:
+        columns = [(name, codes[(t, s)]) for f, s, t, c in zip(fields, sizes, types, counts, strict=True)
+                   for name in ([f] if c == "1" else [f"{f}_{i}" for i in range(int(c))])]
+    except KeyError as exc:
+        raise InvalidInputError(f"{Path(path).name}: PCD field type {exc} is not supported") from None
+    names = [name for name, _ in columns]
+    dtype = np.dtype(columns)
     if kind == "ascii":
         table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)[:n]
         data = np.zeros(len(table), dtype)
@@ -261,13 +295,21 @@ def camera_intrinsics(path: Path) -> tuple[float, float, float, float, float | N
             K = np.asarray(data["K"], float).reshape(3, 3)
             fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
         else:
-            fx, fy, cx, cy = (float(data[k]) for k in ("fx", "fy", "cx", "cy"))
+            fx, fy, cx, cy = (_number(data[k], k, path) for k in ("fx", "fy", "cx", "cy"))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InvalidInputError(f"cannot read camera intrinsics {path.name} ({type(exc).__name__}: {exc}); "
                                 'write {"fx": ..., "fy": ..., "cx": ..., "cy": ...} (pixels) or {"K": 3x3}') from None
     require(fx > 0 and fy > 0, f"{path.name}: focal lengths must be positive pixels, got fx={fx}, fy={fy}")
     scale = data.get("depth_scale")
+    require(scale is None or (isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0),
+            f"{path.name}: depth_scale must be a positive number of raw depth units per metre (1000 for mm), got {scale!r}")
     return float(fx), float(fy), float(cx), float(cy), None if scale is None else float(scale)
+
+
+def _number(value, key: str, path: Path) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise InvalidInputError(f"{path.name}: {key} must be a number of pixels, got {value!r}")
+    return float(value)
 
 
 def _depth_points(path: Path, intrinsics: Path, mask: Path | None) -> tuple[np.ndarray, str]:
@@ -289,10 +331,11 @@ def _depth_points(path: Path, intrinsics: Path, mask: Path | None) -> tuple[np.n
             m = np.asarray(Image.open(mask)) if mask.suffix.lower() != ".npy" else np.load(mask, allow_pickle=False)
         except Exception as exc:
             raise InvalidInputError(f"cannot read mask {mask.name} ({type(exc).__name__}: {exc})") from None
-        m = m if m.ndim == 2 else m[..., 0]
+        require(m.ndim in (2, 3), f"mask {mask.name} has shape {m.shape}; it must be an (H, W) image")
+        m = m != 0 if m.ndim == 2 else (m[..., :3] != 0).any(axis=-1)  # any colour channel (alpha ignored)
         require(m.shape == depth.shape, f"mask {mask.name} is {m.shape[1]} x {m.shape[0]} pixels, the depth image "
                                         f"{depth.shape[1]} x {depth.shape[0]}; they must match")
-        valid &= m != 0
+        valid &= m
     from equigrasp.objects.camera import DepthCamera, backproject
 
     camera = DepthCamera(fx, fy, cx, cy, int(depth.shape[1]), int(depth.shape[0]))  # camera frame = output frame
@@ -330,9 +373,13 @@ def cloud_input(xyz, normals=None, *, name: str, points: int, generator: torch.G
     _check_size(extent, units, label)
     xyz = xyz * UNITS[units]
     if normals is not None:
-        normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
-        require(len(normals) == count and np.isfinite(normals).all() and (np.linalg.norm(normals, axis=1) > 1e-9).all(),
-                f"{label}'s normals are missing, non-finite or zero for some points; fix or drop them")
+        try:
+            normals = np.asarray(normals, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"{label}: the normals are not a numeric (N, 3) array ({exc})") from None
+        require(normals.shape == (count, 3), f"{label}: normals have shape {normals.shape}, expected ({count}, 3)")
+        require(np.isfinite(normals).all() and (np.linalg.norm(normals, axis=1) > 1e-9).all(),
+                f"{label}'s normals are non-finite or zero for some points; fix or drop them")
     if len(xyz) > points:
         keep = torch.randperm(len(xyz), generator=generator)[:points].numpy()
         xyz, normals = xyz[keep], None if normals is None else normals[keep]

@@ -61,6 +61,17 @@ def _mesh_entry(mesh: trimesh.Trimesh, name: str) -> dict:
     return {"name": name, "vertices": _b64(mesh.vertices, "<f4"), "faces": _b64(mesh.faces, "<u4")}
 
 
+def _object_entry(obj, name: str) -> dict:
+    """A mesh, or (N, 3) points (a scanned cloud has no mesh) drawn as dots."""
+    if isinstance(obj, trimesh.Trimesh):
+        require(len(obj.faces) > 0, "the object mesh has no faces")
+        return _mesh_entry(obj, name)
+    points = np.asarray(obj, dtype=np.float64)
+    require(points.ndim == 2 and points.shape[1] >= 3 and len(points) > 0,
+            f"the object must be a trimesh.Trimesh or (N, 3) points, got shape {points.shape}")
+    return {"name": name, "points": _b64(points[:, :3], "<f4")}
+
+
 def _clean(value):
     """JSON-safe scalars: NaN/inf -> None, numpy -> Python."""
     if isinstance(value, (float, np.floating)):
@@ -79,7 +90,6 @@ def viewer_data(grasps: Grasp, object_mesh: trimesh.Trimesh, *, results: Mapping
     require(len(grasps) >= 1, "there are no grasps to show")
     require(len(grasps) <= MAX_GRASPS, f"the viewer shows at most {MAX_GRASPS} grasps, got {len(grasps)}; "
                                        "pass a slice (grasps[:64])")
-    require(len(object_mesh.faces) > 0, "the object mesh has no faces")
     hand = get_hand(grasps.hand)
     meshes = hand.link_meshes()
     links = list(meshes)
@@ -98,7 +108,7 @@ def viewer_data(grasps: Grasp, object_mesh: trimesh.Trimesh, *, results: Mapping
     return {
         "title": title or f"{len(grasps)} {grasps.hand} grasps on {grasps.object_id or 'the object'}",
         "hand": grasps.hand,
-        "object": _mesh_entry(object_mesh, grasps.object_id or "object"),
+        "object": _object_entry(object_mesh, grasps.object_id or "object"),
         "links": [_mesh_entry(meshes[name], name) for name in links],
         # column-major 4x4 per link (three.js Matrix4.fromArray), metres
         "poses": np.round(T.transpose(0, 1, 3, 2).reshape(len(grasps), len(links), 16), 6).tolist(),
@@ -111,7 +121,7 @@ def viewer_html(grasps: Grasp, object_mesh: trimesh.Trimesh, *, results: Mapping
                 title: str | None = None) -> str:
     """The viewer page as one HTML string (see :func:`write_viewer`)."""
     data = json.dumps(viewer_data(grasps, object_mesh, results=results, title=title), allow_nan=False)
-    data = data.replace("</", "<\\/")  # never close the script element early
+    data = data.replace("<", "\\u003c")  # no "</script>" or "<!--" can end the data block early
     parts = {"TITLE": _escape(title or "equigrasp grasps"), "THREE": three_js(), "DATA": data, "APP": _APP}
     return re.sub("@(TITLE|THREE|DATA|APP)@", lambda m: parts[m.group(1)], _PAGE)  # one pass
 
@@ -122,7 +132,7 @@ def write_viewer(path: str | os.PathLike, grasps: Grasp, object_mesh: trimesh.Tr
 
     Args:
         grasps: up to :data:`MAX_GRASPS` grasps of one hand.
-        object_mesh: the object, in the grasps' frame.
+        object_mesh: the object, in the grasps' frame: a mesh, or (N, 3) points for a cloud.
         results: optional per-grasp values shown beside each grasp, name -> B values; the names
             ``success`` (bool) and ``penetration_mm`` colour and label the list.
         title: the page's heading.
@@ -234,8 +244,15 @@ _APP = r"""
     const light = new THREE.DirectionalLight(0xffffff, 0.8);
     scene.add(light);
 
-    const objectMesh = new THREE.Mesh(geometry(data.object),
-      new THREE.MeshPhongMaterial({ color: 0xd98c40, side: THREE.DoubleSide }));
+    let objectMesh;
+    if (data.object.points) {  // a scanned cloud: dots
+      const g = new THREE.BufferGeometry();
+      g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(bytes(data.object.points)), 3));
+      objectMesh = new THREE.Points(g, new THREE.PointsMaterial({ color: 0xd98c40, size: 0.003 }));
+    } else {
+      objectMesh = new THREE.Mesh(geometry(data.object),
+        new THREE.MeshPhongMaterial({ color: 0xd98c40, side: THREE.DoubleSide }));
+    }
     scene.add(objectMesh);
     const linkGeometries = data.links.map(geometry);
     const colours = { pass: 0x5aa469, fail: 0xc0645a, none: 0x8ca6cc };
