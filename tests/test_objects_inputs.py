@@ -105,7 +105,7 @@ def test_pcd_files_are_read_exactly(tmp_path, binary):
 def test_pcd_padding_and_multi_count_fields(tmp_path):
     xyz, _ = sphere_points(50)
     header = ("VERSION 0.7\nFIELDS x y z _ rgb _ hist\nSIZE 4 4 4 1 4 1 4\nTYPE F F F U F U F\n"
-              f"COUNT 1 1 1 4 1 4 3\nWIDTH 50\nHEIGHT 1\nPOINTS 50\nDATA binary\n")
+              "COUNT 1 1 1 4 1 4 3\nWIDTH 50\nHEIGHT 1\nPOINTS 50\nDATA binary\n")
     row = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("p", "u1", 4), ("rgb", "<f4"), ("q", "u1", 4),
                     ("hist", "<f4", 3)])
     data = np.zeros(50, row)

@@ -31,7 +31,6 @@ import torch
 from equigrasp import __version__
 from equigrasp.errors import (
     EquigraspError,
-    InvalidInputError,
     MissingExtraError,
     UnknownNameError,
     require,
