@@ -6,13 +6,15 @@
 
 The object is the file's ``object_id`` unless ``--object`` names one. Per-grasp judge results are
 shown when there are any: ``--report report.json`` (from ``equigrasp eval`` or ``sample --judge``),
-else the ``<stem>_report/report.json`` that ``sample --judge`` writes beside the file, else the
-labels of a dataset shard.
+else the ``<stem>_report/report.json`` that ``sample --judge`` writes beside the file, else a
+``report.json`` in the same folder that names the file (the demo's), else the labels of a dataset
+shard.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -32,9 +34,17 @@ def file_results(path: Path, report: str | None) -> dict[str, list]:
 
     if report is not None:
         return report_results(report)
-    beside = path.with_name(path.stem + "_report") / "report.json"
+    beside = path.with_name(path.stem + "_report") / "report.json"  # sample --judge
     if beside.exists():
         return report_results(beside)
+    folder = path.parent / "report.json"  # the demo's, if it is this file's
+    if folder.exists():
+        try:
+            judged = json.loads(folder.read_text()).get("settings", {}).get("grasps_file")
+        except (OSError, ValueError, AttributeError):
+            judged = None
+        if judged is not None and Path(judged).name == path.name:
+            return report_results(folder)
     results: dict[str, list] = {}
     with h5py.File(path, "r") as f:
         if "labels/success" in f:

@@ -107,7 +107,8 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_di
 
     judge_began = time.perf_counter()
     report = judge_grasps(grasps, obj, preset=preset, method=f"{model} on {obj.name}",
-                          settings={"model": model, "seed": seed, "sample_seconds": round(sample_seconds, 3)})
+                          settings={"model": model, "seed": seed, "sample_seconds": round(sample_seconds, 3),
+                                    "grasps_file": "grasps.h5"})
     judge_seconds = time.perf_counter() - judge_began
     report.objects[0].metrics["sample_time_per_grasp_s"] = sample_seconds / len(grasps)
     report.summary["sample_time_per_grasp_s"] = sample_seconds / len(grasps)
