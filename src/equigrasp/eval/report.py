@@ -58,7 +58,7 @@ class Report:
         raw = {"report_version": REPORT_VERSION, "method": self.method, "hand": self.hand,
                "settings": self.settings, "summary": self.summary,
                "objects": [dataclasses.asdict(o) for o in self.objects]}
-        return _json_ready(raw)
+        return json_ready(raw)
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> Report:
@@ -97,15 +97,16 @@ class Report:
         return written
 
 
-def _json_ready(value: Any) -> Any:
+def json_ready(value: Any) -> Any:
+    """``value`` with NaN and infinities as None and numpy / torch scalars as Python ones, recursively."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
-        return {str(k): _json_ready(v) for k, v in value.items()}
+        return {str(k): json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
+        return [json_ready(v) for v in value]
     if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:  # numpy / torch scalars
-        return _json_ready(value.item())
+        return json_ready(value.item())
     return value
 
 

@@ -43,18 +43,24 @@ REFINE_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=300)
 SCORE_CHUNK = 512
 
 
+def _cloud_object(grasps: Grasp, cloud: torch.Tensor, hand, generator: torch.Generator | None,
+                  caller: str) -> tuple[CloudObject, torch.Generator]:
+    """The checked cloud as the synthesiser's object, and the generator (seeded 0 when None)."""
+    require(isinstance(grasps, Grasp) and grasps.hand == hand.name,
+            f"{caller} needs a Grasp of hand {hand.name!r}, got {getattr(grasps, 'hand', type(grasps).__name__)!r}")
+    cloud = check_cloud(cloud, caller)
+    require(cloud.shape[1] == 6, f"{caller} needs normals: give an (N, 6) cloud (points + outward unit normals)")
+    generator = torch.Generator().manual_seed(0) if generator is None else generator
+    return CloudObject(cloud, name=grasps.object_id or "cloud"), generator
+
+
 def refine(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisConfig = REFINE_CONFIG, *,
            generator: torch.Generator | None = None) -> Grasp:
     """``grasps`` (object frame) after ``config.iterations`` synthesis steps against ``cloud``
     ((N, 6) points + outward unit normals, the same frame); joints clipped into the limits."""
-    require(isinstance(grasps, Grasp) and grasps.hand == hand.name,
-            f"refine needs a Grasp of hand {hand.name!r}, got {getattr(grasps, 'hand', type(grasps).__name__)!r}")
-    cloud = check_cloud(cloud, "refine")
-    require(cloud.shape[1] == 6, "refine needs normals: give an (N, 6) cloud (points + outward unit normals)")
-    generator = torch.Generator().manual_seed(0) if generator is None else generator
-    obj = CloudObject(cloud, name=grasps.object_id or "cloud")
+    obj, generator = _cloud_object(grasps, cloud, hand, generator, "refine")
     run = dataclasses.replace(config, batch_size=len(grasps),
-                              num_object_points=min(config.num_object_points, cloud.shape[0]))
+                              num_object_points=min(config.num_object_points, len(obj.points)))
     return result_grasps(hand, synthesise(hand, obj, run, generator=generator, start=grasps), grasps.object_id)
 
 
@@ -65,13 +71,8 @@ def energy_scores(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisCon
     the hand's contact candidates nearest the cloud. On the synthesiser's own candidates the judge
     passes 35 % of those with E < 1, 22 % of 1-2 and 6 % of 2-5 (shadow-v1's shards), so the
     score ranks grasps before any simulation."""
-    require(isinstance(grasps, Grasp) and grasps.hand == hand.name,
-            f"energy_scores needs a Grasp of hand {hand.name!r}, got {getattr(grasps, 'hand', type(grasps).__name__)!r}")
-    cloud = check_cloud(cloud, "energy_scores")
-    require(cloud.shape[1] == 6, "scoring needs normals: give an (N, 6) cloud (points + outward unit normals)")
-    generator = torch.Generator().manual_seed(0) if generator is None else generator
-    obj = CloudObject(cloud, name=grasps.object_id or "cloud")
-    run = dataclasses.replace(config, num_object_points=min(config.num_object_points, cloud.shape[0]))
+    obj, generator = _cloud_object(grasps, cloud, hand, generator, "energy_scores")
+    run = dataclasses.replace(config, num_object_points=min(config.num_object_points, len(obj.points)))
     problem = SynthesisProblem.build(hand, obj, run, generator)
     scores = []
     for start in range(0, len(grasps), SCORE_CHUNK):  # the energy's gradient is taken too: bound the memory

@@ -128,13 +128,13 @@ def _looks_like_path(ref) -> bool:
 
 def _builtin(ref: str | None):
     from equigrasp.demo import default_object_id
-    from equigrasp.objects import OBJECT_SETS, load_object, object_set
+    from equigrasp.objects import OBJECT_SETS, load_object
 
     object_id = default_object_id() if ref is None else str(ref)
     try:
         return load_object(object_id)
     except UnknownNameError as exc:
-        candidates = [i for s in OBJECT_SETS for i in _ids(object_set, s)]
+        candidates = [i for s in OBJECT_SETS for i in _ids(s)]
         prefixed = [c for c in candidates if c.startswith(object_id)]
         close = (prefixed + [c for c in difflib.get_close_matches(object_id, candidates, n=3, cutoff=0.6)
                              if c not in prefixed])[:3]
@@ -145,7 +145,9 @@ def _builtin(ref: str | None):
                                f"(`equigrasp objects --set {set_name}` lists the set)") from exc
 
 
-def _ids(object_set, set_name: str) -> tuple[str, ...]:
+def _ids(set_name: str) -> tuple[str, ...]:
+    from equigrasp.objects import object_set
+
     try:
         return tuple(object_set(set_name))
     except Exception:  # a set whose extra is not installed has no names to suggest

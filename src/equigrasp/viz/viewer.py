@@ -72,18 +72,10 @@ def _object_entry(obj, name: str) -> dict:
     return {"name": name, "points": _b64(points[:, :3], "<f4")}
 
 
-def _clean(value):
-    """JSON-safe scalars: NaN/inf -> None, numpy -> Python."""
-    if isinstance(value, (float, np.floating)):
-        return float(value) if np.isfinite(value) else None
-    if isinstance(value, (np.integer, np.bool_)):
-        return value.item()
-    return value
-
-
 def viewer_data(grasps: Grasp, object_mesh: trimesh.Trimesh, *, results: Mapping[str, Sequence] | None = None,
                 title: str | None = None) -> dict:
     """The page's data: meshes (base64 float32 / uint32), per-grasp link poses, per-grasp results."""
+    from equigrasp.eval.report import json_ready
     from equigrasp.hands import get_hand
 
     require(isinstance(grasps, Grasp), f"the viewer takes a Grasp, got {type(grasps).__name__}")
@@ -101,9 +93,9 @@ def viewer_data(grasps: Grasp, object_mesh: trimesh.Trimesh, *, results: Mapping
     for key, values in (results or {}).items():
         values = list(values)
         require(len(values) == len(grasps), f"results[{key!r}] has {len(values)} values for {len(grasps)} grasps")
-        info[key] = [_clean(v) for v in values]
+        info[key] = [json_ready(v) for v in values]
     if grasps.scores is not None and "score" not in info:
-        info["score"] = [_clean(v) for v in grasps.scores.tolist()]
+        info["score"] = [json_ready(v) for v in grasps.scores.tolist()]
     contacts = None if grasps.contacts is None else np.round(grasps.contacts.double().numpy(), 5).tolist()
     return {
         "title": title or f"{len(grasps)} {grasps.hand} grasps on {grasps.object_id or 'the object'}",
