@@ -147,7 +147,20 @@ def test_a_mesh_in_millimetres(server):
 
 
 def test_large_bodies_are_refused_before_parsing(server):
-    status, answer = server.request("/v1/grasps", raw=b" " * 2_000_001)
+    # announce a body over the limit and send none of it: the answer must come from the header
+    # alone (sending the body too races the server closing the connection: a broken pipe)
+    import http.client
+
+    connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+    try:
+        connection.putrequest("POST", "/v1/grasps")
+        connection.putheader("content-type", "application/json")
+        connection.putheader("content-length", str(2_000_001))
+        connection.endheaders()
+        response = connection.getresponse()
+        status, answer = response.status, json.loads(response.read())
+    finally:
+        connection.close()
     assert status == 413 and "limit is 2,000,000" in answer["error"]
 
 
