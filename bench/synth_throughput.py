@@ -3,6 +3,8 @@
     python bench/synth_throughput.py [--hand shadow] [--objects ID,ID,...] [--presets fast dexgraspnet]
                                      [--workers 2] [--out /tmp/synth_throughput]
 
+A preset may carry overrides of its fields: ``fast:iterations=750,annealing_period=8``.
+
 For each preset: the same objects, one round each (the preset's batch), every candidate judged
 with the default preset; prints wall seconds, candidates, judge passes, validated grasps per
 wall second over all workers, and the ratio of each preset's rate to the first one's. Results
@@ -15,15 +17,29 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from equigrasp.data.shards import read_shard
-from equigrasp.data.synthesis.config import synthesis_preset
+from equigrasp.data.synthesis.config import SynthesisConfig, synthesis_preset
 from equigrasp.data.synthesis.runner import run_synthesis
 
 DEFAULT_OBJECTS = "primitives/cylinder_r030_h120,household/mug,primitives/box_x050_y030_z120,household/apple"
+
+
+def preset_with_overrides(spec: str) -> SynthesisConfig:
+    """``NAME`` or ``NAME:field=value,field=value`` (values parsed as JSON numbers or strings)."""
+    name, _, overrides = spec.partition(":")
+    changes = {}
+    for item in filter(None, overrides.split(",")):
+        key, _, value = item.partition("=")
+        try:
+            changes[key] = json.loads(value)
+        except json.JSONDecodeError:
+            changes[key] = value
+    return replace(synthesis_preset(name), **changes)
 
 
 def main() -> None:
@@ -36,9 +52,9 @@ def main() -> None:
     args = parser.parse_args()
     rows = []
     for name in args.presets:
-        out = Path(args.out) / name
+        out = Path(args.out) / name.replace(":", "_").replace(",", "_").replace("=", "")
         start = time.perf_counter()
-        index = run_synthesis(args.hand, args.objects, out, config=synthesis_preset(name), workers=args.workers)
+        index = run_synthesis(args.hand, args.objects, out, config=preset_with_overrides(name), workers=args.workers)
         wall = time.perf_counter() - start
         shards = [read_shard(out / entry["file"], validate=False) for entry in index["objects"].values()]
         candidates = sum(len(s.grasp) for s in shards)

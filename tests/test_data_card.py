@@ -59,3 +59,30 @@ def test_objects_without_candidates_are_recorded_and_listed(tmp_path):
     card = dataset_card(tmp_path, "tiny")
     assert "Objects without candidates (1)" in card and "wider than the gripper everywhere" in card
     assert dataset_stats(tmp_path)["candidates"] == 12
+
+
+def test_a_thinned_dataset_counts_every_candidate_and_says_what_it_kept(tmp_path):
+    from equigrasp.data.shards import read_shard, thin_failed
+
+    build(tmp_path)
+    path = shard_path(tmp_path, "household/mug")
+    write_shard(path, thin_failed(read_shard(path), 1))  # 3 passing + 1 of the 3 failing kept
+    s = dataset_stats(tmp_path)
+    assert s["candidates"] == 12 and s["passed"] == 6 and s["kept"] == 10 and s["keep_failed"] == [1]
+    assert s["objects"][0]["reasons"] == {"passed": 3, "push": 3}
+    card = dataset_card(tmp_path, "tiny")
+    assert "pass rate of raw candidates 50.0 %" in card and "The shards keep 10 of them" in card
+    assert "the first 1 of each object" in card and "Every candidate is kept" not in card
+
+
+def test_the_card_gives_the_share_of_passing_grasps_with_positive_q1(tmp_path):
+    from equigrasp.data.shards import Shard
+
+    build(tmp_path)
+    assert dataset_stats(tmp_path)["q1_positive"] is None  # these shards carry no q1
+    shard = make_shard("household/mug", b=6, seed=1)  # rows 0, 2, 4 pass
+    q1 = np.array([0.1, 0.5, 0.0, 0.5, 0.2, 0.0])  # positive for 2 of the 3 passing rows
+    write_shard(shard_path(tmp_path, "household/mug"),
+                Shard(shard.grasp, shard.success, shard.reason, shard.metrics | {"q1": q1}, shard.attrs))
+    assert math.isclose(dataset_stats(tmp_path)["q1_positive"], 2 / 3)
+    assert "Q1 > 0 for 67 % of them" in dataset_card(tmp_path, "tiny")

@@ -15,6 +15,7 @@ from equigrasp.data.shards import (
     read_shard,
     shard_path,
     shard_stem,
+    thin_failed,
     write_index,
     write_shard,
 )
@@ -79,3 +80,35 @@ def test_shard_errors(tmp_path):
     with pytest.raises(InvalidInputError, match="success"):
         Shard(shard.grasp, shard.success[:2], shard.reason, {}, {})
     assert shard_stem("../../etc/x") == "_.._etc_x"
+
+
+def test_thinning_keeps_every_pass_and_the_first_failing_ones_and_counts_all(tmp_path):
+    shard = make_shard(b=9)  # rows 0, 2, 4, 6, 8 pass; 1, 3, 5, 7 fail ("push")
+    thin = thin_failed(shard, 2)
+    np.testing.assert_array_equal(thin.grasp.joints.numpy(), shard.grasp.joints[[0, 1, 2, 3, 4, 6, 8]].numpy())
+    np.testing.assert_array_equal(thin.metrics["penetration"], shard.metrics["penetration"][[0, 1, 2, 3, 4, 6, 8]])
+    assert thin.reason == ("passed", "push", "passed", "push", "passed", "passed", "passed")
+    assert thin.candidates == 9 and len(thin.grasp) == 7 and thin.success.sum() == 5
+    assert thin.reason_counts() == {"passed": 5, "push": 4} == shard.reason_counts()
+    back = read_shard(write_shard(shard_path(tmp_path, shard.object_id), thin))
+    assert back.candidates == 9 and back.reason_counts() == {"passed": 5, "push": 4}
+    assert back.attrs["keep_failed"] == 2 and back.reason == thin.reason
+    # thinning is consistent: thin(thin(s, 2), 1) == thin(s, 1), and thinning again changes nothing
+    once, twice = thin_failed(shard, 1), thin_failed(thin, 1)
+    np.testing.assert_array_equal(once.grasp.joints.numpy(), twice.grasp.joints.numpy())
+    assert once.attrs == twice.attrs and once.reason == twice.reason
+    assert len(thin_failed(thin, 2).grasp) == 7 and len(thin_failed(shard, 0).grasp) == 5
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(InvalidInputError, match="keep_failed"):
+            thin_failed(shard, bad)
+
+
+def test_reasons_are_stored_compressed_and_read_back_as_str(tmp_path):
+    import h5py
+
+    shard = make_shard(b=4)
+    shard = Shard(shard.grasp, shard.success, ("passed", "push", "passed", "pénétration"), shard.metrics, {})
+    path = write_shard(shard_path(tmp_path, shard.object_id), shard)
+    with h5py.File(path) as f:
+        assert f["labels/reason"].compression == "gzip"
+    assert read_shard(path).reason == shard.reason

@@ -148,3 +148,16 @@ def test_other_rotation_and_self_penetration_forms_run(shadow, sphere, rotation,
     eye = torch.eye(3).expand(3, 3, 3)
     torch.testing.assert_close(r.rotation @ r.rotation.transpose(1, 2), eye, atol=1e-5, rtol=0)
     assert torch.isfinite(r.history["total"]).all() and float(r.history["total"][-1]) < float(r.history["total"][0])
+
+
+def test_presets_differ_only_where_their_docs_say():
+    import dataclasses
+
+    from equigrasp.data.synthesis.config import synthesis_preset
+    from equigrasp.errors import UnknownNameError
+
+    fast, quick, dgn = (synthesis_preset(n) for n in ("fast", "quick", "dexgraspnet"))
+    assert dataclasses.replace(fast, num_object_points=1000) == quick and fast.num_object_points == 2000
+    assert (dgn.iterations, dgn.batch_size, dgn.annealing_period) == (6000, 500, 30)
+    with pytest.raises(UnknownNameError, match="quick"):
+        synthesis_preset("quik")

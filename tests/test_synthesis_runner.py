@@ -216,3 +216,52 @@ def test_top_up_through_the_process_pool(tmp_path):
         assert grown.attrs["rounds"] == 2
         np.testing.assert_array_equal(grown.grasp.joints.numpy(), fresh.grasp.joints.numpy())
         np.testing.assert_array_equal(grown.success, fresh.success)
+
+
+def test_keep_failed_thins_new_finished_and_topped_up_shards_alike(tmp_path):
+    kwargs = dict(config=TINY, workers=1, target_passed=10_000)
+    full = run_synthesis("shadow", OBJECTS[:1], tmp_path / "full", max_rounds=2, stream=io.StringIO(), **kwargs)
+    fresh = run_synthesis("shadow", OBJECTS[:1], tmp_path / "fresh", max_rounds=2, keep_failed=1,
+                          stream=io.StringIO(), **kwargs)
+    entry = fresh["objects"][OBJECTS[0]]
+    assert entry["candidates"] == 8 == full["objects"][OBJECTS[0]]["grasps"]
+    whole = read_shard(shard_path(tmp_path / "full", OBJECTS[0]))
+    keep = np.sort(np.concatenate([np.flatnonzero(whole.success), np.flatnonzero(~whole.success)[:1]]))
+    assert entry["grasps"] == len(keep) < 8
+    expected = {"joints": whole.grasp.joints[keep.tolist()].numpy(), "success": whole.success[keep]}
+
+    log = io.StringIO()  # a rerun with a smaller keep_failed thins the finished shard, synthesising nothing
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "full", max_rounds=2, keep_failed=1, stream=log, **kwargs)
+    assert "0 to make, 0 to top up, 1 thinned to 1 failing grasps" in log.getvalue()
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "grown", max_rounds=1, keep_failed=1, stream=io.StringIO(),
+                  **kwargs)
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "grown", max_rounds=2, keep_failed=1, stream=io.StringIO(),
+                  **kwargs)  # topped up: the second round's failing grasps are dropped as a fresh build drops them
+    for name in ("fresh", "full", "grown"):
+        shard = read_shard(shard_path(tmp_path / name, OBJECTS[0]))
+        np.testing.assert_array_equal(shard.grasp.joints.numpy(), expected["joints"], err_msg=name)
+        np.testing.assert_array_equal(shard.success, expected["success"], err_msg=name)
+        assert shard.candidates == 8 and shard.reason_counts() == whole.reason_counts(), name
+        assert shard.attrs["rounds"] == 2 and shard.attrs["keep_failed"] == 1, name
+    # what was dropped cannot come back
+    for more in (None, 2):
+        with pytest.raises(InvalidInputError, match="keep_failed"):
+            run_synthesis("shadow", OBJECTS[:1], tmp_path / "fresh", max_rounds=2, keep_failed=more,
+                          stream=io.StringIO(), **kwargs)
+    with pytest.raises(InvalidInputError, match="keep_failed"):
+        run_synthesis("shadow", OBJECTS[:1], tmp_path / "bad", max_rounds=1, keep_failed=-1, stream=io.StringIO(),
+                      **kwargs)
+
+
+def test_the_index_records_every_command_that_built_the_folder(tmp_path):
+    from equigrasp.data.card import dataset_card
+
+    kwargs = dict(config=TINY, workers=1, target_passed=10_000, stream=io.StringIO())
+    run_synthesis("shadow", OBJECTS, tmp_path, max_rounds=1, info={"command": "synth all"}, **kwargs)
+    run_synthesis("shadow", OBJECTS[1:], tmp_path, max_rounds=2, info={"command": "synth one more round"}, **kwargs)
+    run_synthesis("shadow", OBJECTS[1:], tmp_path, max_rounds=2, info={"command": "synth one more round"}, **kwargs)
+    info = load_index(tmp_path)["info"]
+    assert info["commands"] == ["synth all", "synth one more round"] and info["objects"] == OBJECTS
+    assert [read_shard(shard_path(tmp_path, i)).attrs["rounds"] for i in OBJECTS] == [1, 2]
+    card = dataset_card(tmp_path, "tiny")
+    assert "these commands, in this order" in card and "synth all\nsynth one more round\n" in card

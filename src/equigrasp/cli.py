@@ -127,15 +127,18 @@ def _synth(args: argparse.Namespace) -> int:
         raise InvalidInputError("--target-passed needs --max-rounds > 1 (one round is one batch: nothing to stop early)")
     command = shlex.join(["equigrasp", *args.argv])
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
-                          target_passed=args.target_passed, max_rounds=args.max_rounds, workers=args.workers, ray_address=args.ray_address,
+                          target_passed=args.target_passed, max_rounds=args.max_rounds, keep_failed=args.keep_failed,
+                          workers=args.workers, ray_address=args.ray_address,
                           info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
-    grasps, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
+    kept, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
+    candidates = sum(o.get("candidates", o["grasps"]) for o in objects)
     if args.json:
-        print(json.dumps({"out": args.out, "hand": args.hand, "objects": len(index["objects"]), "grasps": grasps,
-                          "passed": passed}))
+        print(json.dumps({"out": args.out, "hand": args.hand, "objects": len(index["objects"]),
+                          "candidates": candidates, "grasps": kept, "passed": passed}))
     else:
-        print(f"{len(index['objects'])} objects, {passed}/{grasps} candidates labelled successful -> {args.out}")
+        print(f"{len(index['objects'])} objects, {passed}/{candidates} candidates passed the judge"
+              + (f", {kept} grasps kept" if kept != candidates else "") + f" -> {args.out}")
     return 0
 
 
@@ -208,12 +211,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local processes (default: all CPUs)")
     p.add_argument("--ray-address", default=None,
                    help="run as Ray tasks: 'local' or a cluster address (equigrasp[distributed])")
-    p.add_argument("--preset", default="fast", help="synthesis schedule: fast (default), dexgraspnet")
+    p.add_argument("--preset", default="fast", help="synthesis config: fast (default; the v1 datasets'), quick (2.3x the validated "
+                   "grasps per second), dexgraspnet (DexGraspNet's own schedule)")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per object (preset's)")
     p.add_argument("--iterations", type=int, default=None, help="annealing steps (preset's)")
     p.add_argument("--target-passed", type=int, default=None,
                    help="per object, synthesise rounds of --batch-size until this many passed the judge")
     p.add_argument("--max-rounds", type=int, default=1, help="at most this many rounds per object (1)")
+    p.add_argument("--keep-failed", type=int, default=None, metavar="K",
+                   help="keep every passing candidate but only the first K failing ones per object (default: all)")
     p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
     p.add_argument("--json", action="store_true", help="one JSON summary on stdout (progress stays on stderr)")

@@ -21,7 +21,7 @@ def dataset_stats(root: str | Path) -> dict:
     root = Path(root)
     index = load_index(root)
     splits = _splits(root)
-    rows, passing_penetration, judged = [], [], []
+    rows, passing_penetration, passing_q1, judged = [], [], [], []
     for object_id, path in sorted(finished_objects(root).items()):  # the shards, not a stale index
         shard = read_shard(path, validate=False)
         ok = shard.success
@@ -29,10 +29,12 @@ def dataset_stats(root: str | Path) -> dict:
         m = shard.metrics
         if "penetration" in m:
             passing_penetration.append(m["penetration"][ok])
+        if "q1" in m:
+            passing_q1.append(m["q1"][ok])
         judged += [np.asarray(v) for k, v in m.items() if k.startswith("judge_")]
         rows.append({
-            "object_id": object_id, "split": splits.get(object_id, "-"), "candidates": len(ok),
-            "passed": int(ok.sum()),
+            "object_id": object_id, "split": splits.get(object_id, "-"), "candidates": shard.candidates,
+            "kept": len(ok), "passed": int(ok.sum()), "keep_failed": shard.attrs.get("keep_failed"),
             "penetration_mm": 1000 * _mean(m.get("penetration"), ok),
             "penetration_max_mm": 1000 * _max(m.get("penetration"), ok),
             "q1_positive": _mean(None if "q1" not in m else (m["q1"] > 0).astype(float), ok),
@@ -40,15 +42,18 @@ def dataset_stats(root: str | Path) -> dict:
             "rotation_diversity_deg": rotation_diversity_deg(passed.rotation) if len(passed) else math.nan,
             "core_seconds": float(shard.attrs.get("seconds", math.nan)),
             "rounds": shard.attrs.get("rounds", 1),
-            "reasons": {r: int(sum(x == r for x in shard.reason)) for r in sorted(set(shard.reason))},
+            "reasons": shard.reason_counts(),
             "skipped": shard.attrs.get("skipped"),
         })
     candidates = sum(r["candidates"] for r in rows)
     passed = sum(r["passed"] for r in rows)
     all_pen = np.concatenate(passing_penetration) if passing_penetration else np.zeros(0)
     return {"info": index.get("info", {}), "objects": rows, "candidates": candidates, "passed": passed,
+            "kept": sum(r["kept"] for r in rows),
+            "keep_failed": sorted({r["keep_failed"] for r in rows if r["keep_failed"] is not None}),
             "pass_rate": passed / candidates if candidates else math.nan,
             "penetration_mm": 1000 * float(all_pen.mean()) if len(all_pen) else math.nan,
+            "q1_positive": _positive_fraction(passing_q1),
             "core_seconds": float(np.nansum([r["core_seconds"] for r in rows])),
             "shared_judge_pass_rate": float(np.concatenate(judged).mean()) if judged else None,
             "split_counts": {s: sum(1 for r in rows if r["split"] == s) for s in ("train", "val", "test")}}
@@ -59,21 +64,26 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
     """The Markdown card of the dataset at ``root``."""
     s = dataset_stats(root)
     info = s["info"]
-    command = rebuild_command or info.get("command", "(not recorded)")
+    commands = [rebuild_command] if rebuild_command else info.get("commands") or [info.get("command", "(not recorded)")]
     lines = [f"# {name}", "",
              f"Hand `{info.get('hand', '?')}`; {len(s['objects'])} objects; {s['candidates']} candidates judged, "
              f"{s['passed']} passed {_test_name(info)} "
-             f"(pass rate of raw candidates {100 * s['pass_rate']:.1f} %). Every candidate is kept, "
-             "labelled (`labels/success`, `labels/reason`), with its metrics.", "",
-             "Rebuild (a rerun resumes: finished objects are skipped):", "", "```", command, "```", "",
+             f"(pass rate of raw candidates {100 * s['pass_rate']:.1f} %). {_kept_sentence(s)}", "",
+             ("Rebuild (a rerun resumes: finished objects are skipped):" if len(commands) == 1 else
+              "Rebuild with these commands, in this order (each resumes where the folder stands; finished "
+              "objects are skipped or topped up):"), "", "```", *commands, "```", "",
              f"Build time: {s['core_seconds'] / 3600:.2f} core-hours of synthesis + judging"
              + (f", {wall_seconds / 3600:.2f} h wall" if wall_seconds else "") + ".", "",
              f"Splits (object level, `splits.json`): train {s['split_counts']['train']}, "
              f"val {s['split_counts']['val']}, test {s['split_counts']['test']} objects.", "",
-             f"Passing grasps: mean penetration {s['penetration_mm']:.2f} mm ({_penetration_name(info)}).", ""]
+             f"Passing grasps: mean penetration {s['penetration_mm']:.2f} mm ({_penetration_name(info)})"
+             + ("." if s["q1_positive"] is None else
+                f"; Q1 > 0 for {100 * s['q1_positive']:.0f} % of them (Ferrari-Canny of the synthesised pose's "
+                "contacts within 5 mm, one per finger and the palm, before the judge closes the hand)."), ""]
     if s["shared_judge_pass_rate"] is not None:
         lines += [f"The shared judge (`{info.get('judge', 'default')}` shake test) passes "
-                  f"{100 * s['shared_judge_pass_rate']:.1f} % of all candidates (metric `judge_*`).", ""]
+                  f"{100 * s['shared_judge_pass_rate']:.1f} % of "
+                  + ("the grasps kept" if s["keep_failed"] else "all candidates") + " (metric `judge_*`).", ""]
     if notes:
         lines += [notes, ""]
     lines += ["| object | split | candidates | passed | pen. mean / max (mm) | Q1 > 0 | joint std (rad) "
@@ -95,6 +105,17 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
     return "\n".join(lines) + "\n"
 
 
+def _kept_sentence(s: dict) -> str:
+    labels = "labelled (`labels/success`, `labels/reason`), with its metrics"
+    if not s["keep_failed"]:
+        return f"Every candidate is kept, {labels}."
+    limit = " or ".join(str(k) for k in s["keep_failed"])
+    return (f"The shards keep {s['kept']} of them, each {labels}: every passing candidate and, of the failing "
+            f"ones, the first {limit} of each object in synthesis order (candidates are drawn independently, so "
+            "these are an unbiased sample of the failing ones). Counts, pass rates and judge reasons here are of "
+            "every candidate judged; the other figures are of the grasps kept.")
+
+
 def _test_name(info: dict) -> str:
     if info.get("hand") == "panda":
         return ("the gravity-on lift-and-shake test (`equigrasp.sim.lift`; the shared judge's verdict is "
@@ -114,6 +135,11 @@ def _splits(root: Path) -> dict[str, str]:
     from equigrasp.data.dataset import load_splits
 
     return {object_id: split for split, ids in load_splits(root).items() for object_id in ids}
+
+
+def _positive_fraction(parts: list[np.ndarray]) -> float | None:
+    values = np.concatenate(parts) if parts else np.zeros(0)
+    return float((values > 0).mean()) if len(values) else None
 
 
 def _mean(values, mask) -> float:

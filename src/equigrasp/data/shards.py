@@ -9,13 +9,20 @@ A shard is a grasp file (``docs/grasp-format.md``; :meth:`Grasp.load` reads it a
 rest) with two more groups:
 
 * ``labels/success`` (B,) uint8, 1 where the grasp passed the judge; ``labels/reason`` (B,)
-  strings, the judge's reason (``passed``, ``penetration``, ``push``, ...).
+  UTF-8 strings, the judge's reason (``passed``, ``penetration``, ``push``, ...).
 * ``metrics/<name>`` (B,) or (B, 6) float32: per-grasp figures (energy terms, penetration, Q1,
   per-direction shake displacement ...). Names are free; :data:`SHAKE_METRICS` are per direction.
 
 and root attributes ``object_id`` (always) and ``attrs_json`` (a JSON object: how the shard was
-made). Datasets are stored with HDF5's shuffle + gzip filters. A shard is written atomically, so one that exists is complete: a run that is killed and
-restarted skips the shards it finds (:func:`finished_objects`).
+made). Datasets are stored with HDF5's shuffle + gzip filters. A shard is written atomically, so
+one that exists is complete: a run that is killed and restarted skips the shards it finds
+(:func:`finished_objects`).
+
+A shard may hold only some of the failing candidates (:func:`thin_failed`: every passing one and
+the first ``keep_failed`` failing ones, in synthesis order). Its ``attrs`` then keep the counts of
+everything judged: ``candidates`` (how many), ``reasons`` (reason -> how many) and
+``keep_failed``; :attr:`Shard.candidates` and :meth:`Shard.reason_counts` read them (a shard
+without them holds every candidate).
 """
 
 from __future__ import annotations
@@ -70,6 +77,42 @@ class Shard:
         """The grasps that passed the judge."""
         return self.grasp[np.flatnonzero(self.success).tolist()]
 
+    @property
+    def candidates(self) -> int:
+        """How many candidates were judged (more than ``len(grasp)`` when failing ones were dropped)."""
+        return int(self.attrs.get("candidates", len(self.grasp)))
+
+    def reason_counts(self) -> dict[str, int]:
+        """Judge reason -> number of candidates, over every candidate judged (sorted by reason)."""
+        counts = self.attrs.get("reasons")
+        if counts is None:
+            counts = {r: self.reason.count(r) for r in set(self.reason)}
+        return {r: int(counts[r]) for r in sorted(counts)}
+
+
+def check_keep_failed(value) -> int:
+    """``value`` as an int if it is a count >= 0 (how many failing grasps a shard keeps), else a clear error."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise InvalidInputError(f"keep_failed must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def thin_failed(shard: Shard, keep_failed: int) -> Shard:
+    """``shard`` with every passing grasp and only its first ``keep_failed`` failing ones.
+
+    Rows keep their order. Candidates of a synthesis run are drawn independently, so the first
+    failing ones are an unbiased sample of all failing ones, and thinning is consistent: thinning
+    a thinned shard, or one topped up with later rounds, keeps the same rows as thinning the
+    whole run once. ``attrs`` gain ``candidates``, ``reasons`` (the counts before thinning) and
+    ``keep_failed``."""
+    keep_failed = check_keep_failed(keep_failed)
+    failing = np.flatnonzero(~shard.success)
+    keep = np.sort(np.concatenate([np.flatnonzero(shard.success), failing[:keep_failed]]))
+    attrs = shard.attrs | {"candidates": shard.candidates, "reasons": shard.reason_counts(),
+                           "keep_failed": keep_failed}
+    return Shard(shard.grasp[keep.tolist()], shard.success[keep], tuple(shard.reason[i] for i in keep),
+                 {name: value[keep] for name, value in shard.metrics.items()}, attrs)
+
 
 def shard_stem(object_id: str) -> str:
     """File stem of an object id: characters outside [A-Za-z0-9._-] become '_' (``household/mug`` ->
@@ -87,12 +130,17 @@ def write_shard(path: str | os.PathLike, shard: Shard) -> Path:
     import h5py
 
     path = Path(path)
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    # HDF5 1.10's file format: its single-chunk index and compact headers halve a small shard's size
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", libver=("v110", "latest")) as f:
         shard.grasp.write_to(f, compress=True)
         f.attrs["attrs_json"] = json.dumps(shard.attrs, sort_keys=True)
         labels = f.create_group("labels")
         labels.create_dataset("success", data=np.asarray(shard.success, dtype=np.uint8))
-        labels.create_dataset("reason", data=np.array(shard.reason, dtype=h5py.string_dtype()))
+        if shard.reason:  # fixed-length UTF-8 bytes, compressed (variable-length strings are not)
+            labels.create_dataset("reason", data=np.array([r.encode() for r in shard.reason], dtype="S"),
+                                  compression="gzip", shuffle=True)
+        else:
+            labels.create_dataset("reason", data=np.zeros(0, "S1"))
         metrics = f.create_group("metrics")
         for name, value in shard.metrics.items():
             write_float32(metrics, name, value, compress=True)
@@ -139,7 +187,7 @@ def finished_objects(root: str | os.PathLike) -> dict[str, Path]:
 
 def shard_summary(shard: Shard) -> dict:
     """The index entry of a shard: counts and mean figures (JSON-ready)."""
-    entry = {"grasps": len(shard.grasp), "passed": int(shard.success.sum()),
+    entry = {"grasps": len(shard.grasp), "candidates": shard.candidates, "passed": int(shard.success.sum()),
              "hand": shard.grasp.hand}
     for name in ("penetration", "q1"):
         if name in shard.metrics and shard.success.any():

@@ -124,12 +124,19 @@ class SynthesisConfig:
 # uses: the same weights and annealing curve with the periods halved (temperature and step size
 # fall twice as fast per step), stopped after 1500 steps (where DexGraspNet's curve is at step
 # 3000), 256 grasps per batch (the cheapest per grasp on one CPU thread: bench/synth_bench.py
-# --batch 128 256 512 gives 0.58, 0.36 and 0.45 ms per grasp-step on household/mug). Throughput of both, measured in one run: BENCHMARKS.md
-# ("Synthesis").
+# --batch 128 256 512 gives 0.58, 0.36 and 0.45 ms per grasp-step on household/mug); the v1
+# datasets were built with it. "quick" is "fast" with E_pen at 1000 object points instead of
+# 2000: each step is 1.7x cheaper (E_pen was half of a step), and since E_pen sums over the
+# points its pull is halved, so grasps close tighter and more pass the shake test (17 % against
+# 13 %); passing grasps go 0.1 mm deeper (1.64 against 1.56 mm). 500 points pass more still but
+# exceed the 2 mm mean penetration the datasets allow. Throughput of all, measured in one run:
+# BENCHMARKS.md ("Synthesis").
 SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
     "dexgraspnet": SynthesisConfig(self_penetration="keypoint"),
     "fast": SynthesisConfig(batch_size=256, iterations=1500, annealing_period=15, step_size_period=25,
                             self_penetration="keypoint"),
+    "quick": SynthesisConfig(batch_size=256, iterations=1500, annealing_period=15, step_size_period=25,
+                             self_penetration="keypoint", num_object_points=1000),
 }
 
 

@@ -25,12 +25,13 @@ from __future__ import annotations
 import json
 import time
 import zlib
+from collections import Counter
 from dataclasses import asdict
 
 import numpy as np
 import torch
 
-from equigrasp.data.shards import Shard
+from equigrasp.data.shards import Shard, check_keep_failed, thin_failed
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.data.synthesis.energy import (
     TERM_NAMES,
@@ -54,7 +55,8 @@ def object_seed(seed: int, object_id: str) -> int:
 
 def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | None = None, *,
                     seed: int = 0, judge: str = "default", target_passed: int | None = None,
-                    max_rounds: int = 1, obj=None, hand=None, previous: Shard | None = None) -> Shard:
+                    max_rounds: int = 1, keep_failed: int | None = None, obj=None, hand=None,
+                    previous: Shard | None = None) -> Shard:
     """Synthesise rounds of ``config.batch_size`` grasps of ``hand_name`` on ``object_id`` and
     judge them all, until ``target_passed`` grasps have passed or ``max_rounds`` rounds are done.
 
@@ -66,6 +68,9 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
         judge: shake-test preset (``docs/evaluation.md``).
         target_passed: stop once this many candidates passed (None: run ``max_rounds``).
         max_rounds: at most this many rounds.
+        keep_failed: keep every passing candidate but only the first this many failing ones
+            (:func:`~equigrasp.data.shards.thin_failed`; None keeps all, or as many as
+            ``previous`` kept). ``attrs`` count every candidate judged.
         obj, hand: prebuilt models (else loaded from the ids).
         previous: a shard this function made earlier for the same object and options but with a
             smaller ``target_passed`` or ``max_rounds``: its rounds are kept and the run goes on
@@ -76,12 +81,19 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1 or None, got {max_rounds}, "
                                 f"{target_passed}")
+    keep_failed = None if keep_failed is None else check_keep_failed(keep_failed)
     hand = get_hand(hand_name) if hand is None else hand
     obj = load_object(object_id) if obj is None else obj
     base = object_seed(seed, object_id)
     generator = torch.Generator().manual_seed(base)
     problem = SynthesisProblem.build(hand, obj, config, generator)
     rounds: list[Shard] = [] if previous is None else [_check_previous(previous, object_id, base, config, judge)]
+    kept_before = None if previous is None else previous.attrs.get("keep_failed")
+    if kept_before is not None:  # a thinned shard stays thinned; what it dropped cannot come back
+        if keep_failed is not None and keep_failed > kept_before:
+            raise InvalidInputError(f"the earlier shard of {object_id} kept only {kept_before} failing grasps; "
+                                    f"it cannot be topped up to keep {keep_failed}, build it again")
+        keep_failed = kept_before if keep_failed is None else keep_failed
     done = 0 if previous is None else int(previous.attrs["rounds"])
     while done < max_rounds and not (target_passed is not None and
                                      sum(int(r.success.sum()) for r in rounds) >= target_passed):
@@ -93,9 +105,12 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
              "target_passed": target_passed, "max_rounds": int(max_rounds)}
     for key in ("synth_seconds", "judge_seconds", "seconds"):
         attrs[key] = sum(r.attrs[key] for r in rounds)
+    attrs["candidates"] = sum(r.candidates for r in rounds)  # all judged, also those a thinned shard dropped
+    attrs["reasons"] = dict(sum((Counter(r.reason_counts()) for r in rounds), Counter()))
     metrics = {name: np.concatenate([r.metrics[name] for r in rounds]) for name in rounds[0].metrics}
-    return Shard(Grasp.cat([r.grasp for r in rounds]), np.concatenate([r.success for r in rounds]),
-                 tuple(x for r in rounds for x in r.reason), metrics, attrs)
+    shard = Shard(Grasp.cat([r.grasp for r in rounds]), np.concatenate([r.success for r in rounds]),
+                  tuple(x for r in rounds for x in r.reason), metrics, attrs)
+    return shard if keep_failed is None else thin_failed(shard, keep_failed)
 
 
 def _check_previous(previous: Shard, object_id: str, base: int, config: SynthesisConfig, judge: str) -> Shard:

@@ -7,6 +7,9 @@ hand) and writes its shard atomically itself, so:
 * a rerun skips every object whose shard exists (a shard that exists is complete);
 * a rerun with a larger ``target_passed`` or ``max_rounds`` tops up the shards below the new
   limits with further rounds (the same shards a fresh build with those limits makes);
+* ``keep_failed`` keeps every passing candidate and the first that many failing ones per object
+  (:func:`~equigrasp.data.shards.thin_failed`, counts of all in the shard's attrs); a rerun with
+  a smaller ``keep_failed`` thins the finished shards the same way, without synthesising;
 * a run killed at any moment, even with SIGKILL, loses only the objects in progress (the
   rerun deletes their half-written temporary files);
 * the parent rebuilds ``index.json`` from the shards after every finished object;
@@ -31,10 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from equigrasp.data.shards import (
+    check_keep_failed,
     finished_objects,
     load_index,
+    read_shard,
     shard_path,
     shard_stem,
+    thin_failed,
     write_index,
     write_shard,
 )
@@ -74,7 +80,7 @@ def select_objects(spec: str | Sequence[str]) -> list[str]:
 
 def synthesise_object(hand_name: str, object_id: str, out: str, config: SynthesisConfig | None,
                       seed: int, judge: str, target_passed: int | None = None, max_rounds: int = 1,
-                      extend: bool = False) -> dict:
+                      keep_failed: int | None = None, extend: bool = False) -> dict:
     """One task: make the object's shard (``extend``: top up the one in ``out``) and write it;
     returns its index entry."""
     import torch
@@ -91,15 +97,18 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
             shard = panda_shard(object_id, DATASET_CONFIG, seed=seed, judge_preset=judge, workers=1)
         except NoCandidatesError as exc:  # e.g. wider than the gripper everywhere: recorded, not retried
             shard = empty_shard(hand_name, object_id, str(exc))
+        if keep_failed is not None:
+            shard = thin_failed(shard, keep_failed)
     else:
-        from equigrasp.data.shards import read_shard
         from equigrasp.data.synthesis.pipeline import dexterous_shard
 
         previous = read_shard(shard_path(out, object_id)) if extend else None
         shard = dexterous_shard(hand_name, object_id, config or SynthesisConfig(), seed=seed, judge=judge,
-                                target_passed=target_passed, max_rounds=max_rounds, previous=previous)
+                                target_passed=target_passed, max_rounds=max_rounds, keep_failed=keep_failed,
+                                previous=previous)
     write_shard(shard_path(out, object_id), shard)
-    return {"object_id": object_id, "grasps": len(shard.grasp), "passed": int(shard.success.sum()),
+    return {"object_id": object_id, "grasps": len(shard.grasp), "candidates": shard.candidates,
+            "passed": int(shard.success.sum()),
             "seconds": shard.attrs.get("seconds", float("nan"))}
 
 
@@ -119,12 +128,12 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
 
 # What a resumed run must share with the shards already in its folder; the limits may only grow.
 _BUILD_KEYS = ("hand", "seed", "judge", "synthesis")
-_LIMIT_KEYS = ("target_passed", "max_rounds")
+_LIMIT_KEYS = ("target_passed", "max_rounds")  # and keep_failed, which may only shrink
 
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
-                  target_passed: int | None = None, max_rounds: int = 1,
+                  target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
                   workers: int | None = None, ray_address: str | None = None,
                   info: dict | None = None, stream=None) -> dict:
     """Make the shards of every selected object not yet in ``out``; returns the index.
@@ -136,6 +145,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         seed: base seed; judge: shake-test preset.
         target_passed, max_rounds: dexterous hands synthesise rounds of ``config.batch_size``
             per object until ``target_passed`` passed or ``max_rounds`` rounds ran.
+        keep_failed: keep every passing candidate and only the first this many failing ones per
+            object (None: all); a rerun with a smaller value thins the finished shards.
         workers: local processes (default: the CPUs this process may use), or Ray tasks in flight.
         ray_address: None for the local pool; ``"local"`` or a cluster address for Ray.
         info: stored in the index (what built it).
@@ -152,6 +163,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     get_preset(judge)
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1, got {max_rounds}, {target_passed}")
+    if keep_failed is not None:
+        keep_failed = check_keep_failed(keep_failed)
     if workers is not None and int(workers) < 1:
         raise InvalidInputError(f"workers must be >= 1, got {workers}")
     ids = select_objects(objects)
@@ -159,22 +172,25 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge,
-            "target_passed": target_passed, "max_rounds": max_rounds,
+            "target_passed": target_passed, "max_rounds": max_rounds, "keep_failed": keep_failed,
             "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
     stream = sys.stderr if stream is None else stream
     with _folder_lock(out):
         done = finished_objects(out)
         _check_resume(out, meta, done)
+        meta = _with_history(out, meta, done)
         for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
             stale.unlink(missing_ok=True)
         _write_splits(out, ids, seed)
         short = [] if hand_name == "panda" else [i for i in ids if i in done and
                                                  _below_limits(done[i], target_passed, max_rounds)]
         todo = [(i, False) for i in ids if i not in done] + [(i, True) for i in short]
+        thinned = _thin_finished(done, set(short), keep_failed)
         write_index(out, meta)
         print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
-              f"{len(todo) - len(short)} to make, {len(short)} to top up -> {out}", file=stream)
-        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds)
+              f"{len(todo) - len(short)} to make, {len(short)} to top up"
+              + (f", {thinned} thinned to {keep_failed} failing grasps" if thinned else "") + f" -> {out}", file=stream)
+        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed)
         progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
         failed: dict[str, str] = {}
         if ray_address is not None:
@@ -214,20 +230,45 @@ def _check_resume(out: Path, meta: dict, done: dict) -> None:
     old = load_index(out).get("info", {})
     changed = [k for k in _BUILD_KEYS if k in old and old[k] != meta[k]]
     changed += [k for k in _LIMIT_KEYS if k in old and _limit(old[k]) > _limit(meta[k])]
+    if "keep_failed" in old and _limit(old["keep_failed"]) < _limit(meta["keep_failed"]):
+        changed.append("keep_failed")  # what a thinned shard dropped cannot come back
     if changed:
         raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: "
                                 f"{', '.join(f'{k}={old[k]!r}' for k in changed if k != 'synthesis')}); "
                                 "rerun with the same options, or choose a new --out")
 
 
+def _with_history(out: Path, meta: dict, done: dict) -> dict:
+    """``meta`` with ``objects`` (every object of the folder) and ``commands`` (the commands that
+    built it, in order: a folder built by a run on some objects, then another, records both)."""
+    old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else {}
+    history = list(old.get("commands") or ([old["command"]] if old.get("command") else []))
+    if meta.get("command") and history[-1:] != [meta["command"]]:
+        history.append(meta["command"])
+    objects = list(dict.fromkeys(list(old.get("objects", [])) + list(meta["objects"])))
+    return meta | {"objects": objects} | ({"commands": history} if history else {})
+
+
 def _limit(value: int | None) -> float:
     return float("inf") if value is None else float(value)
 
 
+def _thin_finished(done: dict[str, Path], skip: set[str], keep_failed: int | None) -> int:
+    """Thin the finished shards (except ``skip``) that keep more failing grasps than ``keep_failed``;
+    returns how many were rewritten."""
+    if keep_failed is None:
+        return 0
+    count = 0
+    for object_id, path in done.items():
+        shard = read_shard(path, validate=False)
+        if object_id not in skip and int((~shard.success).sum()) > keep_failed:
+            write_shard(path, thin_failed(shard, keep_failed))
+            count += 1
+    return count
+
+
 def _below_limits(path: Path, target_passed: int | None, max_rounds: int) -> bool:
     """Whether a dexterous shard stopped short of these limits (fewer rounds and fewer passes)."""
-    from equigrasp.data.shards import read_shard
-
     shard = read_shard(path, validate=False)
     return int(shard.attrs.get("rounds", max_rounds)) < max_rounds and int(shard.success.sum()) < _limit(target_passed)
 
@@ -275,7 +316,8 @@ def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
                                 f"see it: {out} must be on a filesystem shared by every Ray node")
     write_index(out)
     progress()
-    print(f"  {entry['object_id']}: {entry['passed']}/{entry['grasps']} passed ({entry['seconds']:.0f} s); "
+    print(f"  {entry['object_id']}: {entry['passed']}/{entry.get('candidates', entry['grasps'])} passed "
+          f"({entry['seconds']:.0f} s); "
           f"{progress.line()}", file=stream, flush=True)
 
 
