@@ -57,7 +57,7 @@ def main() -> None:
         index = run_synthesis(args.hand, args.objects, out, config=preset_with_overrides(name), workers=args.workers)
         wall = time.perf_counter() - start
         shards = [read_shard(out / entry["file"], validate=False) for entry in index["objects"].values()]
-        candidates = sum(len(s.grasp) for s in shards)
+        candidates = sum(s.candidates for s in shards)
         passed = sum(int(s.success.sum()) for s in shards)
         core_seconds = sum(s.attrs["seconds"] for s in shards)
         pen = np.concatenate([s.metrics["penetration"][s.success] for s in shards])

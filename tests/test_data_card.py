@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from test_data_shards import make_shard
 
 from equigrasp.cli import main
 from equigrasp.data.card import dataset_card, dataset_stats
 from equigrasp.data.dataset import make_splits, save_splits
 from equigrasp.data.shards import shard_path, write_index, write_shard
-from test_data_shards import make_shard
 
 
 def build(root):

@@ -98,6 +98,7 @@ def test_thinning_keeps_every_pass_and_the_first_failing_ones_and_counts_all(tmp
     np.testing.assert_array_equal(once.grasp.joints.numpy(), twice.grasp.joints.numpy())
     assert once.attrs == twice.attrs and once.reason == twice.reason
     assert len(thin_failed(thin, 2).grasp) == 7 and len(thin_failed(shard, 0).grasp) == 5
+    assert thin_failed(once, 3).attrs["keep_failed"] == 1  # what thinning dropped stays dropped
     for bad in (-1, 1.5, True, "2"):
         with pytest.raises(InvalidInputError, match="keep_failed"):
             thin_failed(shard, bad)

@@ -230,9 +230,17 @@ def test_keep_failed_thins_new_finished_and_topped_up_shards_alike(tmp_path):
     assert entry["grasps"] == len(keep) < 8
     expected = {"joints": whole.grasp.joints[keep.tolist()].numpy(), "success": whole.success[keep]}
 
+    log = io.StringIO()  # a limit above the failing count drops nothing but records the counts
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "full", max_rounds=2, keep_failed=100, stream=log, **kwargs)
+    assert "1 thinned to 100 failing grasps" in log.getvalue()
+    roomy = read_shard(shard_path(tmp_path / "full", OBJECTS[0]))
+    assert len(roomy.grasp) == 8 and roomy.attrs["candidates"] == 8 and roomy.attrs["keep_failed"] == 100
     log = io.StringIO()  # a rerun with a smaller keep_failed thins the finished shard, synthesising nothing
     run_synthesis("shadow", OBJECTS[:1], tmp_path / "full", max_rounds=2, keep_failed=1, stream=log, **kwargs)
     assert "0 to make, 0 to top up, 1 thinned to 1 failing grasps" in log.getvalue()
+    log = io.StringIO()
+    run_synthesis("shadow", OBJECTS[:1], tmp_path / "full", max_rounds=2, keep_failed=1, stream=log, **kwargs)
+    assert "thinned" not in log.getvalue()  # already thinned to 1
     run_synthesis("shadow", OBJECTS[:1], tmp_path / "grown", max_rounds=1, keep_failed=1, stream=io.StringIO(),
                   **kwargs)
     run_synthesis("shadow", OBJECTS[:1], tmp_path / "grown", max_rounds=2, keep_failed=1, stream=io.StringIO(),
@@ -253,6 +261,32 @@ def test_keep_failed_thins_new_finished_and_topped_up_shards_alike(tmp_path):
                       **kwargs)
 
 
+def test_a_thinned_shard_keeps_its_limit_when_extended():
+    from equigrasp.data.shards import thin_failed
+    from equigrasp.data.synthesis.pipeline import dexterous_shard
+
+    first = thin_failed(dexterous_shard("shadow", OBJECTS[0], TINY), 1)
+    with pytest.raises(InvalidInputError, match="kept only 1 failing"):
+        dexterous_shard("shadow", OBJECTS[0], TINY, max_rounds=2, keep_failed=2, previous=first)
+    grown = dexterous_shard("shadow", OBJECTS[0], TINY, max_rounds=2, previous=first)  # inherits 1
+    fresh = dexterous_shard("shadow", OBJECTS[0], TINY, max_rounds=2, keep_failed=1)
+    assert grown.attrs["keep_failed"] == 1 and grown.candidates == fresh.candidates == 8
+    np.testing.assert_array_equal(grown.grasp.joints.numpy(), fresh.grasp.joints.numpy())
+
+
+def test_panda_shards_are_thinned_too(tmp_path, monkeypatch):
+    from test_data_shards import make_shard
+
+    import equigrasp.data.synthesis.antipodal as antipodal
+    from equigrasp.data.synthesis.runner import synthesise_object
+
+    monkeypatch.setattr(antipodal, "panda_shard", lambda object_id, *a, **k: make_shard(object_id, b=6))
+    entry = synthesise_object("panda", OBJECTS[0], str(tmp_path), None, 0, "default", keep_failed=1)
+    shard = read_shard(shard_path(tmp_path, OBJECTS[0]))
+    assert entry["candidates"] == shard.candidates == 6 and len(shard.grasp) == entry["grasps"] == 4
+    assert shard.success.sum() == 3 and shard.attrs["keep_failed"] == 1
+
+
 def test_the_index_records_every_command_that_built_the_folder(tmp_path):
     from equigrasp.data.card import dataset_card
 
@@ -265,3 +299,5 @@ def test_the_index_records_every_command_that_built_the_folder(tmp_path):
     assert [read_shard(shard_path(tmp_path, i)).attrs["rounds"] for i in OBJECTS] == [1, 2]
     card = dataset_card(tmp_path, "tiny")
     assert "these commands, in this order" in card and "synth all\nsynth one more round\n" in card
+    run_synthesis("shadow", OBJECTS, tmp_path, max_rounds=2, **kwargs)  # from Python: recorded as the call
+    assert load_index(tmp_path)["info"]["commands"][-1].startswith("run_synthesis('shadow', ")

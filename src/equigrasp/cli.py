@@ -211,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local processes (default: all CPUs)")
     p.add_argument("--ray-address", default=None,
                    help="run as Ray tasks: 'local' or a cluster address (equigrasp[distributed])")
-    p.add_argument("--preset", default="fast", help="synthesis config: fast (default; the v1 datasets'), quick (2.3x the validated "
+    p.add_argument("--preset", default="fast", help="synthesis config: fast (default; the v1 datasets'), quick (about twice the validated "
                    "grasps per second), dexgraspnet (DexGraspNet's own schedule)")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per object (preset's)")
     p.add_argument("--iterations", type=int, default=None, help="annealing steps (preset's)")

@@ -80,10 +80,10 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
              + ("." if s["q1_positive"] is None else
                 f"; Q1 > 0 for {100 * s['q1_positive']:.0f} % of them (Ferrari-Canny of the synthesised pose's "
                 "contacts within 5 mm, one per finger and the palm, before the judge closes the hand)."), ""]
-    if s["shared_judge_pass_rate"] is not None:
+    if s["shared_judge_pass_rate"] is not None and not s["keep_failed"]:  # over kept rows it would depend on K
         lines += [f"The shared judge (`{info.get('judge', 'default')}` shake test) passes "
                   f"{100 * s['shared_judge_pass_rate']:.1f} % of "
-                  + ("the grasps kept" if s["keep_failed"] else "all candidates") + " (metric `judge_*`).", ""]
+                  + "all candidates (metric `judge_*`).", ""]
     if notes:
         lines += [notes, ""]
     lines += ["| object | split | candidates | passed | pen. mean / max (mm) | Q1 > 0 | joint std (rad) "

@@ -104,8 +104,9 @@ def thin_failed(shard: Shard, keep_failed: int) -> Shard:
     failing ones are an unbiased sample of all failing ones, and thinning is consistent: thinning
     a thinned shard, or one topped up with later rounds, keeps the same rows as thinning the
     whole run once. ``attrs`` gain ``candidates``, ``reasons`` (the counts before thinning) and
-    ``keep_failed``."""
-    keep_failed = check_keep_failed(keep_failed)
+    ``keep_failed``: the smaller of ``keep_failed`` and the one the shard already had (what an
+    earlier thinning dropped stays dropped)."""
+    keep_failed = min(check_keep_failed(keep_failed), int(shard.attrs.get("keep_failed", keep_failed)))
     failing = np.flatnonzero(~shard.success)
     keep = np.sort(np.concatenate([np.flatnonzero(shard.success), failing[:keep_failed]]))
     attrs = shard.attrs | {"candidates": shard.candidates, "reasons": shard.reason_counts(),

@@ -1,4 +1,4 @@
-"""One object's dexterous dataset shard: synthesise candidates, judge every one, keep all, labelled.
+"""One object's dexterous dataset shard: synthesise candidates, judge every one, keep them labelled.
 
 :func:`dexterous_shard` runs :func:`~equigrasp.data.synthesis.optimise.synthesise` on one object
 (in rounds of ``batch_size`` until enough candidates passed),

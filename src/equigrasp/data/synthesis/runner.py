@@ -185,8 +185,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         short = [] if hand_name == "panda" else [i for i in ids if i in done and
                                                  _below_limits(done[i], target_passed, max_rounds)]
         todo = [(i, False) for i in ids if i not in done] + [(i, True) for i in short]
+        write_index(out, meta)  # records keep_failed before any shard is thinned (a kill in between stays refusable)
         thinned = _thin_finished(done, set(short), keep_failed)
-        write_index(out, meta)
         print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
               f"{len(todo) - len(short)} to make, {len(short)} to top up"
               + (f", {thinned} thinned to {keep_failed} failing grasps" if thinned else "") + f" -> {out}", file=stream)
@@ -243,10 +243,13 @@ def _with_history(out: Path, meta: dict, done: dict) -> dict:
     built it, in order: a folder built by a run on some objects, then another, records both)."""
     old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else {}
     history = list(old.get("commands") or ([old["command"]] if old.get("command") else []))
-    if meta.get("command") and history[-1:] != [meta["command"]]:
-        history.append(meta["command"])
+    command = meta.get("command") or (  # a call from Python: what it did, so the recipe has no gap
+        f"run_synthesis({meta['hand']!r}, {','.join(meta['objects'])!r}, seed={meta['seed']}, judge={meta['judge']!r}, "
+        f"target_passed={meta['target_passed']}, max_rounds={meta['max_rounds']}, keep_failed={meta['keep_failed']})")
+    if history[-1:] != [command]:
+        history.append(command)
     objects = list(dict.fromkeys(list(old.get("objects", [])) + list(meta["objects"])))
-    return meta | {"objects": objects} | ({"commands": history} if history else {})
+    return meta | {"objects": objects, "commands": history}
 
 
 def _limit(value: int | None) -> float:
@@ -254,14 +257,14 @@ def _limit(value: int | None) -> float:
 
 
 def _thin_finished(done: dict[str, Path], skip: set[str], keep_failed: int | None) -> int:
-    """Thin the finished shards (except ``skip``) that keep more failing grasps than ``keep_failed``;
-    returns how many were rewritten."""
+    """Thin the finished shards (except ``skip``) not yet thinned to ``keep_failed`` (so every shard
+    records its counts as a fresh build's does); returns how many were rewritten."""
     if keep_failed is None:
         return 0
     count = 0
     for object_id, path in done.items():
         shard = read_shard(path, validate=False)
-        if object_id not in skip and int((~shard.success).sum()) > keep_failed:
+        if object_id not in skip and shard.attrs.get("keep_failed") != keep_failed:
             write_shard(path, thin_failed(shard, keep_failed))
             count += 1
     return count
