@@ -132,7 +132,7 @@ def _synth(args: argparse.Namespace) -> int:
                           info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     kept, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
-    candidates = sum(o.get("candidates", o["grasps"]) for o in objects)
+    candidates = sum(o["candidates"] for o in objects)
     if args.json:
         print(json.dumps({"out": args.out, "hand": args.hand, "objects": len(index["objects"]),
                           "candidates": candidates, "grasps": kept, "passed": passed}))

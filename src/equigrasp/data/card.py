@@ -82,8 +82,7 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
                 "contacts within 5 mm, one per finger and the palm, before the judge closes the hand)."), ""]
     if s["shared_judge_pass_rate"] is not None and not s["keep_failed"]:  # over kept rows it would depend on K
         lines += [f"The shared judge (`{info.get('judge', 'default')}` shake test) passes "
-                  f"{100 * s['shared_judge_pass_rate']:.1f} % of "
-                  + "all candidates (metric `judge_*`).", ""]
+                  f"{100 * s['shared_judge_pass_rate']:.1f} % of all candidates (metric `judge_*`).", ""]
     if notes:
         lines += [notes, ""]
     lines += ["| object | split | candidates | passed | pen. mean / max (mm) | Q1 > 0 | joint std (rad) "

@@ -208,7 +208,8 @@ class GraspDataset(torch.utils.data.Dataset):
     Args:
         root: dataset folder. split: a name in ``root/splits.json``, or None for every object.
         num_points: N points per cloud. passed_only: only grasps that passed the judge (else all
-            the shards keep, with their labels: a thinned shard keeps K failing ones). augment: random SIM(3) + jitter, or None.
+            the shards keep, with their labels: a thinned shard keeps K failing ones).
+        augment: random SIM(3) + jitter, or None.
         partial_view: clouds from a random depth-camera view per item (item key ``viewpoint``:
             the camera position, item frame) instead of the fixed full surface cloud.
         center: translate so that the item's cloud centroid (of the N points returned, i.e. of

@@ -10,7 +10,7 @@ annealing from T0 = 18, x0.95 every 30 steps, contact resampling p = 0.5, 6000 i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from equigrasp.errors import InvalidInputError
 
@@ -135,9 +135,8 @@ SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
     "dexgraspnet": SynthesisConfig(self_penetration="keypoint"),
     "fast": SynthesisConfig(batch_size=256, iterations=1500, annealing_period=15, step_size_period=25,
                             self_penetration="keypoint"),
-    "quick": SynthesisConfig(batch_size=256, iterations=1500, annealing_period=15, step_size_period=25,
-                             self_penetration="keypoint", num_object_points=1000),
 }
+SYNTHESIS_PRESETS["quick"] = replace(SYNTHESIS_PRESETS["fast"], num_object_points=1000)
 
 
 def synthesis_preset(name: str) -> SynthesisConfig:

@@ -128,7 +128,8 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
 
 # What a resumed run must share with the shards already in its folder; the limits may only grow.
 _BUILD_KEYS = ("hand", "seed", "judge", "synthesis")
-_LIMIT_KEYS = ("target_passed", "max_rounds")  # and keep_failed, which may only shrink
+_LIMIT_KEYS = ("target_passed", "max_rounds")
+_SHRINK_KEYS = ("keep_failed",)  # may only shrink: what a thinned shard dropped cannot come back
 
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
@@ -230,8 +231,7 @@ def _check_resume(out: Path, meta: dict, done: dict) -> None:
     old = load_index(out).get("info", {})
     changed = [k for k in _BUILD_KEYS if k in old and old[k] != meta[k]]
     changed += [k for k in _LIMIT_KEYS if k in old and _limit(old[k]) > _limit(meta[k])]
-    if "keep_failed" in old and _limit(old["keep_failed"]) < _limit(meta["keep_failed"]):
-        changed.append("keep_failed")  # what a thinned shard dropped cannot come back
+    changed += [k for k in _SHRINK_KEYS if k in old and _limit(old[k]) < _limit(meta[k])]
     if changed:
         raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: "
                                 f"{', '.join(f'{k}={old[k]!r}' for k in changed if k != 'synthesis')}); "
@@ -319,8 +319,7 @@ def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
                                 f"see it: {out} must be on a filesystem shared by every Ray node")
     write_index(out)
     progress()
-    print(f"  {entry['object_id']}: {entry['passed']}/{entry.get('candidates', entry['grasps'])} passed "
-          f"({entry['seconds']:.0f} s); "
+    print(f"  {entry['object_id']}: {entry['passed']}/{entry['candidates']} passed ({entry['seconds']:.0f} s); "
           f"{progress.line()}", file=stream, flush=True)
 
 
