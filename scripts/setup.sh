@@ -1,22 +1,27 @@
 #!/usr/bin/env bash
-# Set up equigrasp in ./.venv from this checkout. Usage: bash scripts/setup.sh [EXTRAS]
+# Set up equigrasp in ./.venv from this checkout, at the locked versions.
 #   bash scripts/setup.sh            # default install (ShadowHand, primitives, MuJoCo)
 #   bash scripts/setup.sh all,test   # every hand and object set, plus the test tools
-# torch is pinned to the CPU build (2.13.0); constraints.txt keeps every later pip call from
-# replacing it with a multi-GB CUDA build.
+# Every package comes from requirements/lock.txt (made by scripts/lock.sh), used as a pip
+# constraints file: pip, setuptools and wheel first, then the CPU build of torch (2.13.0), then
+# equigrasp built with those tools (--no-build-isolation) and its dependencies for EXTRAS.
+# scripts/verify_lock.py then fails unless every installed package is one the lock pins.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 extras="${1:-}"
 python="${PYTHON:-python3}"
+lock=requirements/lock.txt
 "$python" - <<'PY'
 import sys
 if sys.version_info < (3, 11):
     sys.exit(f"equigrasp needs Python >= 3.11, this is {sys.version.split()[0]}; set PYTHON=python3.11")
 PY
 [ -x .venv/bin/python ] || "$python" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q torch==2.13.0
+pip=(.venv/bin/python -m pip install -q -c "$lock")
+"${pip[@]}" pip setuptools wheel
+"${pip[@]}" torch==2.13.0
 spec="."
 [ -n "$extras" ] && spec=".[$extras]"
-.venv/bin/python -m pip install -q -c constraints.txt -e "$spec"
-.venv/bin/python -c "import torch, equigrasp; print(f'equigrasp {equigrasp.__version__} ready (torch {torch.__version__})')"
+"${pip[@]}" --no-build-isolation -e "$spec"
+.venv/bin/python scripts/verify_lock.py "$lock"
+.venv/bin/python -c "import mujoco, torch, equigrasp; print(f'equigrasp {equigrasp.__version__} ready (torch {torch.__version__}, mujoco {mujoco.__version__})')"

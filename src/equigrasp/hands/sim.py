@@ -16,7 +16,8 @@ Layout of :func:`simulation_spec`:
   <equigrasp.hands.model.HandModel.primitives>`: the model file's collision geoms are
   replaced by one geom per primitive (same kind, size, link and pose; named
   :func:`collision_geom_name`), which keeps the replaced geom's group, friction, condim,
-  solref, solimp, solmix and priority but gets contype = conaffinity = 1 and margin = gap = 0,
+  solref, solimp, priority (and solmix, on MuJoCo < 4.1, which removed it) but gets
+  contype = conaffinity = 1 and margin = gap = 0,
   so MuJoCo's contact surface is the surface of the hand SDF. Visual meshes stay as they are
   (non-colliding). Body masses and inertias are frozen to the model file's values first;
 * self-collision: the model file's contact pairs and excludes are dropped, and every pair of
@@ -100,13 +101,14 @@ def _collide_with_primitives(spec: mujoco.MjSpec, hand) -> None:
     for k, p in enumerate(hand.primitives):
         g, quat = p.geom, np.zeros(4)
         mujoco.mju_mat2Quat(quat, np.ascontiguousarray(p.T_link_primitive[:3, :3]).ravel())
+        # MuJoCo 4.1 removed solmix (model field and spec attribute); where it exists, keep it
+        solmix = {"solmix": float(model.geom_solmix[g])} if hasattr(model, "geom_solmix") else {}
         spec.body(hand.link_names[p.link]).add_geom(
             name=collision_geom_name(k), type=GEOM_TYPE[p.kind], size=np.asarray(p.size, float),
             pos=p.T_link_primitive[:3, 3], quat=quat, contype=1, conaffinity=1, margin=0.0, gap=0.0,
             group=int(model.geom_group[g]), condim=int(model.geom_condim[g]),
             friction=model.geom_friction[g], solref=model.geom_solref[g], solimp=model.geom_solimp[g],
-            solmix=float(model.geom_solmix[g]), priority=int(model.geom_priority[g]),
-            rgba=model.geom_rgba[g])
+            priority=int(model.geom_priority[g]), rgba=model.geom_rgba[g], **solmix)
 
 
 def _freeze_inertia(body: mujoco.MjsBody, model: mujoco.MjModel, b: int) -> None:
