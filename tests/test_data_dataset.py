@@ -276,6 +276,18 @@ def test_cloud_cache_round_trip_and_corrupt_file_recovery(tmp_path):
     torch.testing.assert_close(ObjectClouds(tmp_path, 64, seed=3).full(SPHERE)[0], points, atol=0, rtol=0)
 
 
+def test_reading_a_dataset_writes_nothing_into_its_folder(root, tmp_path, monkeypatch):
+    before = sorted(p.relative_to(root) for p in root.rglob("*"))
+    monkeypatch.setenv("EQUIGRASP_CACHE", str(tmp_path / "user-cache"))
+    GraspDataset(root, None, num_points=24)  # the default: the user cache
+    GraspDataset(root, None, num_points=25, cache_dir=tmp_path / "given")
+    GraspDataset(root, None, num_points=26, cache_dir=None)  # memory only
+    assert sorted(p.relative_to(root) for p in root.rglob("*")) == before
+    assert len(list((tmp_path / "user-cache" / "clouds").glob("*_24_0.npz"))) >= 1
+    assert len(list((tmp_path / "given" / "clouds").glob("*_25_0.npz"))) >= 1
+    assert not list(tmp_path.rglob("*_26_0.npz"))
+
+
 # ------------------------------------------------------------------------------------- batching
 def test_collate_and_dataloader_with_workers(root):
     ds = GraspDataset(root, None, num_points=N, augment=Augmentation())

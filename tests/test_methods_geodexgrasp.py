@@ -311,3 +311,43 @@ def test_train_command_runs_as_two_process_ddp(data, tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     assert [s for s, _ in read_log(tmp_path / "run" / "pose" / "log.csv")["loss"]] == [1, 2]
     GeoDexGrasp.from_pretrained(tmp_path / "run" / "model")
+
+
+@pytest.mark.parametrize("prediction", ["sample", "v_prediction"])
+def test_prediction_kinds_and_a_schedule_that_reaches_noise_train_and_sample(data, prediction):
+    changes = dict(schedule={"kind": "cosine"}, prediction=prediction, timestep_spacing="trailing")
+    model = fitted(data, **changes)
+    loss, logs = model.loss(batch_of(data, "pose"))
+    assert torch.isfinite(loss) and logs["loss/noise"] > 0
+    grasps = model.sample(cloud_of(data), 4, generator=torch.Generator().manual_seed(0))
+    assert torch.isfinite(grasps.translation).all() and torch.isfinite(grasps.joints).all()
+    with pytest.raises(InvalidInputError, match="prediction must be one of"):
+        tiny(prediction="x0")
+    with pytest.raises(InvalidInputError, match="timestep_spacing must be one of"):
+        tiny(timestep_spacing="middle")
+
+
+def test_given_rotations_and_translations_are_kept_and_stay_equivariant(data):
+    model = fitted(data)
+    cloud = cloud_of(data)
+    from equigrasp.geometry import random_rotation
+
+    R = random_rotation(4, generator=torch.Generator().manual_seed(1))
+    t = 0.05 * torch.randn(4, 3, generator=torch.Generator().manual_seed(2))
+    a = model.sample(cloud, 4, generator=torch.Generator().manual_seed(3), rotation=R)
+    torch.testing.assert_close(a.rotation, R, atol=1e-6, rtol=0)
+    b = model.sample(cloud, 4, generator=torch.Generator().manual_seed(3), rotation=R, translation=t)
+    torch.testing.assert_close(b.translation, t, atol=1e-5, rtol=0)
+    assert not torch.allclose(a.translation, b.translation)
+    # turning the cloud and the given rotations by Q turns the grasps by Q
+    Q = random_rotation(1, generator=torch.Generator().manual_seed(4))[0]
+    turned = torch.cat([cloud[:, :3] @ Q.T, cloud[:, 3:] @ Q.T], dim=1)
+    c = model.sample(turned, 4, generator=torch.Generator().manual_seed(3), rotation=Q @ R)
+    torch.testing.assert_close(c.translation, a.translation @ Q.T, atol=1e-4, rtol=0)
+    torch.testing.assert_close(c.joints, a.joints, atol=1e-4, rtol=0)
+    with pytest.raises(InvalidInputError, match="rotation must be a"):
+        model.sample(cloud, 4, rotation=R[:2])
+    with pytest.raises(InvalidInputError, match="rotation matrices"):
+        model.sample(cloud, 4, rotation=2 * R)
+    with pytest.raises(InvalidInputError, match="needs the given rotation"):
+        model.sample(cloud, 4, translation=t)

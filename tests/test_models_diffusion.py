@@ -378,3 +378,55 @@ def test_bad_sampler_config_and_calls():
     with pytest.raises(InvalidInputError, match="timesteps must lie in"):
         s.add_noise(torch.zeros(2, 3), torch.zeros(2, 3), torch.tensor([0, 100]))
 
+
+
+# ---- prediction kinds and inpainting ------------------------------------------------------------
+
+
+@pytest.mark.parametrize("prediction", ["epsilon", "sample", "v_prediction"])
+def test_every_prediction_kind_maps_back_to_noise_and_sample(prediction):
+    schedule = NoiseSchedule(kind="cosine")
+    g = torch.Generator().manual_seed(0)
+    x0, noise = torch.randn(64, 5, generator=g, dtype=torch.float64), torch.randn(64, 5, generator=g, dtype=torch.float64)
+    t = torch.randint(0, T, (64,), generator=g)
+    x_t = schedule.add_noise(x0, noise, t)
+    eps, clean = schedule.to_eps_x0(prediction, schedule.target(prediction, x0, noise, t), x_t, t)
+    torch.testing.assert_close(eps, noise, **TOL64)
+    torch.testing.assert_close(clean, x0, atol=1e-8, rtol=1e-8)
+
+
+def test_velocity_matches_diffusers():
+    from diffusers import DDPMScheduler
+
+    theirs = DDPMScheduler(num_train_timesteps=T, beta_schedule="squaredcos_cap_v2", prediction_type="v_prediction")
+    ours = NoiseSchedule(kind="cosine")
+    g = torch.Generator().manual_seed(1)
+    x0, noise = torch.randn(32, 4, generator=g), torch.randn(32, 4, generator=g)
+    t = torch.randint(0, T, (32,), generator=g)
+    torch.testing.assert_close(ours.velocity(x0, noise, t), theirs.get_velocity(x0, noise, t), atol=1e-5, rtol=1e-5)
+    with pytest.raises(InvalidInputError, match="prediction must be one of"):
+        ours.target("x0", x0, noise, t)
+
+
+def test_cosine_schedule_reaches_noise_and_trailing_spacing_starts_there():
+    schedule = NoiseSchedule(kind="cosine")
+    assert schedule.alpha_bar(T - 1) < 1e-3  # the chain ends in noise (the paper's linear one: 0.60)
+    assert NoiseSchedule().alpha_bar(T - 1) == pytest.approx(0.6022, abs=1e-3)
+    assert schedule.inference_timesteps(10, "trailing")[0] == T - 1
+
+
+def test_inpainting_keeps_the_known_coordinates_exactly():
+    sampler = DPMSolverPlusPlus(NoiseSchedule(kind="cosine"), timestep_spacing="trailing")
+    sampler.set_timesteps(10)
+
+    def coupled(x, t, _):  # a stand-in network whose output mixes the coordinates
+        return 0.5 * x + 0.2 * x.sum(-1, keepdim=True) / x.shape[-1]
+
+    mask = torch.tensor([True, False, True, False])
+    values = torch.tensor([[0.5, 9.0, -1.5, 9.0]]).repeat(6, 1)
+    out = sample_loop(coupled, sampler, (6, 4), torch.Generator().manual_seed(0), known=(mask, values))
+    torch.testing.assert_close(out[:, mask], values[:, mask], atol=1e-6, rtol=0)
+    free = sample_loop(coupled, sampler, (6, 4), torch.Generator().manual_seed(0))
+    assert not torch.allclose(out[:, ~mask], free[:, ~mask])  # the known part steers the rest
+    with pytest.raises(InvalidInputError, match="known must be"):
+        sample_loop(coupled, sampler, (6, 4), torch.Generator().manual_seed(0), known=(mask.float(), values))

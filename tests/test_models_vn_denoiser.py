@@ -14,6 +14,7 @@ from equigrasp.models.vn_denoiser import (
     CanonicalCrossAttention,
     VNDenoiserConfig,
     VNPoseDenoiser,
+    gram_features,
 )
 
 TINY = dict(pose_dim=7, cond_dim=5, num_tokens=8, k=4, channels=3, width=16, heads=2, layers=2,
@@ -60,8 +61,31 @@ def test_canonical_attention_equals_attention_to_explicitly_rotated_tokens():
                                atol=1e-12, rtol=0)
 
 
-def test_prediction_depends_only_on_the_canonical_cloud():
-    model = VNPoseDenoiser(VNDenoiserConfig(**TINY)).double()
+def test_invariant_keys_equal_attention_to_explicit_canonical_tokens_and_their_gram_features():
+    torch.manual_seed(0)
+    J = 3
+    attn = CanonicalCrossAttention(width=8, heads=2, vectors=J, invariants=J * (J + 1) // 2).double()
+    S, L, M = 4, 2, 5
+    g = torch.Generator().manual_seed(5)
+    x = torch.randn(S, L, 8, generator=g, dtype=torch.float64)
+    tokens = torch.randn(1, M, J, 3, generator=g, dtype=torch.float64)
+    gamma = torch.ones(1, J, dtype=torch.float64)
+    R = random_rotation(S, generator=g, dtype=torch.float64)
+    inv = gram_features(tokens)
+    torch.testing.assert_close(gram_features(tokens @ R[0]), inv, atol=1e-12, rtol=0)  # invariant
+    out = attn(x, tokens, R, gamma, None, inv)
+    canon = torch.einsum("sba,mjb->smja", R, tokens[0]).flatten(2)  # (S, M, 3J)
+    q = attn.q(x).view(S, L, 2, 4).transpose(1, 2)
+    k = (attn.k(canon) + attn.k_inv(inv)).view(S, M, 2, 4).transpose(1, 2)
+    v = (attn.v(canon) + attn.v_inv(inv)).view(S, M, 2, 4).transpose(1, 2)
+    w = torch.softmax(q @ k.transpose(-1, -2) / math.sqrt(4), dim=-1)
+    ref = attn.out((w @ v).transpose(1, 2).reshape(S, L, 8))
+    torch.testing.assert_close(out, ref, atol=1e-10, rtol=0)
+
+
+@pytest.mark.parametrize("invariant_keys", [False, True])
+def test_prediction_depends_only_on_the_canonical_cloud(invariant_keys):
+    model = VNPoseDenoiser(VNDenoiserConfig(**TINY, invariant_keys=invariant_keys)).double()
     x, g = cloud(1), torch.Generator().manual_seed(3)
     S = 6
     h = torch.randn(S, 7, generator=g, dtype=torch.float64)

@@ -9,8 +9,12 @@ Files (besides the shards, :mod:`equigrasp.data.shards`)::
 
     DIR/splits.json                        {"format": "equigrasp-splits", "version": 1,
                                             "splits": {"train": [ids], "val": [...], "test": [...]}}
-    DIR/clouds/<stem>_<N>_<seed>.npz       cached surface cloud: points, normals (N, 3) float32,
+    CACHE/clouds/<stem>_<N>_<seed>.npz     cached surface cloud: points, normals (N, 3) float32,
                                            object_id (a string array); rebuilt if unreadable
+
+``CACHE`` is :func:`~equigrasp.objects.cache_dir` (``$EQUIGRASP_CACHE``, else
+``$XDG_CACHE_HOME/equigrasp``, else ``~/.cache/equigrasp``) or the ``cache_dir`` a caller gives:
+reading a dataset never writes into its folder.
 
 An item is one grasp with its object's cloud, in the *item frame* ``p_item = s R p_object + t``
 (centring and :class:`~equigrasp.data.augment.Augmentation`); the applied transform is part of
@@ -42,7 +46,9 @@ from equigrasp.data.shards import load_index, read_shard, shard_stem
 from equigrasp.errors import InvalidInputError, UnknownNameError, require
 from equigrasp.grasp import Grasp
 from equigrasp.objects import ObjectModel, load_object
+from equigrasp.objects import cache_dir as user_cache_dir
 
+_USER_CACHE = object()  # GraspDataset's default cache_dir: the user cache, not the dataset folder
 SPLITS_FORMAT = "equigrasp-splits"
 SPLITS_VERSION = 1
 SPLIT_NAMES = ("train", "val", "test")
@@ -130,18 +136,19 @@ class ObjectClouds:
     is a fresh random depth-camera view (see :func:`~equigrasp.data.augment.partial_view`).
 
     Args:
-        root: dataset folder; caches go to ``root/clouds/<stem>_<N>_<seed>.npz``; None: memory only.
+        cache: cache folder; clouds go to ``cache/clouds/<stem>_<N>_<seed>.npz``; None: memory
+            only. Never a dataset folder (:class:`GraspDataset` passes the user cache).
         num_points: N >= 1. seed: >= 0.
         loader: object id -> ObjectModel (default the built-in sets). The cache key does not see
-            the mesh: clear ``root/clouds`` if a loader returns a different mesh for an id.
+            the mesh: give a loader that returns other meshes for built-in ids its own ``cache``.
     """
 
-    def __init__(self, root: str | os.PathLike | None, num_points: int, *, seed: int = 0,
+    def __init__(self, cache: str | os.PathLike | None, num_points: int, *, seed: int = 0,
                  loader: Callable[[str], ObjectModel] = load_object) -> None:
         require(isinstance(num_points, int) and not isinstance(num_points, bool) and num_points >= 1,
                 f"num_points must be a positive integer, got {num_points!r}")
         stable_seed(seed)  # validates
-        self.root = None if root is None else Path(root)
+        self.root = None if cache is None else Path(cache)
         self.num_points, self.seed, self._loader = num_points, seed, loader
         self._objects: dict[str, ObjectModel] = {}
         self._full: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
@@ -219,6 +226,8 @@ class GraspDataset(torch.utils.data.Dataset):
             any): a fixed random subset per object, nested (a smaller fraction keeps a subset of
             a larger one's). For data-efficiency studies.
         object_loader: object id -> ObjectModel (default: the built-in object sets).
+        cache_dir: where object clouds are cached (default :func:`~equigrasp.objects.cache_dir`;
+            None: memory only). Reading a dataset never writes into its folder.
 
     Items (``__getitem__``): ``points`` (N, 3) float32 and ``normals`` (N, 3) float32 unit, item
     frame; ``grasp``: a Grasp of batch 1 (float32, item frame); ``success``: bool tensor ();
@@ -230,13 +239,15 @@ class GraspDataset(torch.utils.data.Dataset):
     def __init__(self, root: str | os.PathLike, split: str | None = "train", *, num_points: int = 1024,
                  passed_only: bool = True, augment: Augmentation | None = None, partial_view: bool = False,
                  center: bool = True, seed: int = 0, grasp_fraction: float = 1.0,
-                 object_loader: Callable[[str], ObjectModel] = load_object) -> None:
+                 object_loader: Callable[[str], ObjectModel] = load_object,
+                 cache_dir: str | os.PathLike | None | object = _USER_CACHE) -> None:
         self.root = Path(root)
         require(isinstance(grasp_fraction, (int, float)) and 0 < grasp_fraction <= 1,
                 f"grasp_fraction must be in (0, 1], got {grasp_fraction!r}")
         self.grasp_fraction = float(grasp_fraction)
         index = load_index(self.root)
-        self.clouds = ObjectClouds(self.root, num_points, seed=seed, loader=object_loader)
+        cache = user_cache_dir() if cache_dir is _USER_CACHE else cache_dir
+        self.clouds = ObjectClouds(cache, num_points, seed=seed, loader=object_loader)
         require(augment is None or isinstance(augment, Augmentation),
                 f"augment must be an Augmentation or None, got {type(augment).__name__}")
         self.split, self.passed_only, self.augment = split, passed_only, augment

@@ -10,6 +10,12 @@ canonical cloud are exactly ``R^T V_m`` (equivariance), and attention to them ne
   reshaped (J, 3): one small rotation of the query's coefficients per sample;
 * values are linear too: ``sum_m w_m W_v vec(R^T V_m) = W_v vec(R^T sum_m w_m V_m)``.
 
+Linear keys can only rank tokens along a direction (softmax of ``a . x`` picks the farthest
+points along ``a``); they cannot express "tokens near this point", which needs ``|x|^2``. With
+``invariant_keys`` each token also carries its rotation-invariant Gram features ``V_m V_m^T``
+(inner products of its vectors, the centre's squared norm among them), added to its key and
+value by their own linear maps: exact equivariance is kept, and a query can attend by distance.
+
 Per sampler step this costs O(S L J (W + M)) for S samples, L pose tokens, M tokens, instead of
 O(S M W^2) per block. FiLM (eqs. 33-35) scales the tokens' vector channels by gamma(Theta_i,
 Theta_s) (a per-channel scale keeps equivariance) and adds beta(Theta_i, Theta_s) to every
@@ -46,6 +52,8 @@ class VNDenoiserConfig:
     nearest points in ``channels`` vectors (:class:`VNTokenEncoder`, ``vn_layers`` extra VN
     layers); ``coord_scale`` multiplies coordinates (1/m). width, heads,
     layers, time_dim, pose_tokens, mlp_ratio: as :class:`~equigrasp.models.denoiser.DenoiserConfig`.
+    invariant_keys: tokens also carry their invariant Gram features in keys and values (see the
+    module notes; False: linear keys only, as in the shipped v1 model).
     """
 
     pose_dim: int
@@ -61,6 +69,7 @@ class VNDenoiserConfig:
     time_dim: int = 64
     pose_tokens: int = 2
     mlp_ratio: int = 2
+    invariant_keys: bool = False
 
     def __post_init__(self) -> None:
         for name in ("pose_dim", "cond_dim", "num_tokens", "k", "channels", "width", "heads", "layers",
@@ -112,21 +121,32 @@ class VNTokenEncoder(nn.Module):
         return torch.cat([x.permute(0, 3, 1, 2), centres[:, :, None]], dim=2)  # (B, M, J, 3)
 
 
+def gram_features(tokens: torch.Tensor) -> torch.Tensor:
+    """``(B, M, J, 3)`` -> ``(B, M, J (J + 1) / 2)``: the upper triangle of each token's Gram matrix
+    ``V V^T`` (invariant under ``V -> V R``)."""
+    J = tokens.shape[2]
+    rows, cols = torch.triu_indices(J, J)
+    return torch.einsum("bmia,bmja->bmij", tokens, tokens)[:, :, rows, cols]
+
+
 class CanonicalCrossAttention(nn.Module):
     """Queries ``(S, L, W)`` attend to ``R^T V`` for tokens ``V (Bc, M, J, 3)`` (Bc = S or 1) and
     rotations ``R (S, 3, 3)``, with per-vector-channel scales ``gamma (Bc, J)``; see the module doc."""
 
-    def __init__(self, width: int, heads: int, vectors: int):
+    def __init__(self, width: int, heads: int, vectors: int, invariants: int = 0):
         super().__init__()
         self.heads, self.vectors = heads, vectors
         self.q = nn.Linear(width, width)
         self.k = nn.Linear(3 * vectors, width, bias=False)  # a key bias shifts a query's logits equally
         self.v = nn.Linear(3 * vectors, width)
+        self.k_inv = nn.Linear(invariants, width, bias=False) if invariants else None
+        self.v_inv = nn.Linear(invariants, width, bias=False) if invariants else None
         self.out = nn.Linear(width, width)
 
     def forward(self, x: torch.Tensor, tokens: torch.Tensor, rotation: torch.Tensor, gamma: torch.Tensor,
-                beta: torch.Tensor | None = None) -> torch.Tensor:
-        """``beta (Bc, 3J)``: the FiLM shift of the canonical tokens (None: 0)."""
+                beta: torch.Tensor | None = None, invariants: torch.Tensor | None = None) -> torch.Tensor:
+        """``beta (Bc, 3J)``: the FiLM shift of the canonical tokens (None: 0); ``invariants
+        (Bc, M, F)``: the tokens' invariant features (with ``invariant_keys``)."""
         S, L, W = x.shape
         H, J = self.heads, self.vectors
         d = W // H
@@ -136,10 +156,19 @@ class CanonicalCrossAttention(nn.Module):
         a = torch.einsum("sab,slhjb->slhja", rotation, a)  # (R a) . V = a . (R^T V)
         pair = "slhja,smja->slhm" if scaled.shape[0] == S else "slhja,mja->slhm"
         values = scaled if scaled.shape[0] == S else scaled[0]
-        weights = torch.softmax(torch.einsum(pair, a, values) / math.sqrt(d), dim=-1)  # eq. 39
+        logits = torch.einsum(pair, a, values)
+        if self.k_inv is not None:  # q . W_ki f_m: invariant, the same in every frame
+            keys = self.k_inv(invariants).view(*invariants.shape[:2], H, d)  # (Bc, M, H, d)
+            logits = logits + (torch.einsum("slhd,smhd->slhm", q, keys) if keys.shape[0] == S
+                               else torch.einsum("slhd,mhd->slhm", q, keys[0]))
+        weights = torch.softmax(logits / math.sqrt(d), dim=-1)  # eq. 39
         pooled = torch.einsum("slhm,smja->slhja" if scaled.shape[0] == S else "slhm,mja->slhja", weights, values)
         canonical = torch.einsum("sba,slhjb->slhja", rotation, pooled)  # R^T sum_m w_m V_m
         out = torch.einsum("slhja,hdja->slhd", canonical, self.v.weight.view(H, d, J, 3)) + self.v.bias.view(H, d)
+        if self.v_inv is not None:
+            inv = self.v_inv(invariants).view(*invariants.shape[:2], H, d)  # (Bc, M, H, d)
+            out = out + (torch.einsum("slhm,smhd->slhd", weights, inv) if inv.shape[0] == S
+                         else torch.einsum("slhm,mhd->slhd", weights, inv[0]))
         out = out.reshape(S, L, W)
         if beta is not None:  # the attention weights sum to 1: sum_m w_m W_v beta = W_v beta
             out = out + (beta @ self.v.weight.T)[:, None, :]
@@ -153,14 +182,15 @@ class _Block(nn.Module):
         self.self_attn = Attention(W, cfg.heads) if cfg.pose_tokens > 1 else None
         self.norm_self = nn.LayerNorm(W) if cfg.pose_tokens > 1 else None
         self.norm_cross, self.norm_mlp = nn.LayerNorm(W), nn.LayerNorm(W)
-        self.cross_attn = CanonicalCrossAttention(W, cfg.heads, cfg.vectors)
+        invariants = cfg.vectors * (cfg.vectors + 1) // 2 if cfg.invariant_keys else 0
+        self.cross_attn = CanonicalCrossAttention(W, cfg.heads, cfg.vectors, invariants)
         self.mlp = mlp([W, cfg.mlp_ratio * W, W])
 
-    def forward(self, x, tokens, rotation, gamma, beta):
+    def forward(self, x, tokens, rotation, gamma, beta, invariants=None):
         if self.self_attn is not None:
             h = self.norm_self(x)
             x = x + self.self_attn(h, self.self_attn.project_kv(h))
-        x = x + self.cross_attn(self.norm_cross(x), tokens, rotation, gamma, beta)
+        x = x + self.cross_attn(self.norm_cross(x), tokens, rotation, gamma, beta, invariants)
         return x + self.mlp(self.norm_mlp(x))
 
 
@@ -208,8 +238,9 @@ class VNPoseDenoiser(nn.Module):
         require(tokens.shape[0] in (1, S) and shape.shape[0] == tokens.shape[0],
                 f"tokens and shape must have batch {S} or 1, got {tokens.shape[0]} and {shape.shape[0]}")
         gamma, beta = self.film_terms(shape, scale)
+        invariants = gram_features(tokens * gamma[:, None, :, None]) if cfg.invariant_keys else None
         temb = self.time_embed(timestep_embedding(t, cfg.time_dim).to(h_t.dtype))
         x = self.pose_embed(h_t).view(S, cfg.pose_tokens, cfg.width) + self.token_embed + temb[:, None, :]
         for block in self.blocks:
-            x = block(x, tokens, rotation, gamma, beta)
+            x = block(x, tokens, rotation, gamma, beta, invariants)
         return self.head(self.norm(x).flatten(1))

@@ -1,8 +1,8 @@
 """Convex decomposition (CoACD) for simulation, cached on disk.
 
-The cache lives in ``$EQUIGRASP_CACHE/convex`` (default ``~/.cache/equigrasp/convex``), one
-``.npz`` per (mesh, parameters, coacd version), keyed by a SHA-256 over the float64 vertex array
-and the int64 face array (each as name, dtype, shape, then bytes, so no two meshes share the
+The cache lives in ``cache_dir()/convex`` (:func:`cache_dir`: ``$EQUIGRASP_CACHE``, else
+``$XDG_CACHE_HOME/equigrasp``, else ``~/.cache/equigrasp``), one ``.npz`` per (mesh, parameters,
+coacd version), keyed by a SHA-256 over the float64 vertex array and the int64 face array (each as name, dtype, shape, then bytes, so no two meshes share the
 hashed stream) and the parameters. Files are written with :func:`equigrasp._io.atomic_write`
 (a temporary file in the same folder, renamed into place), so concurrent workers never read
 half a file.
@@ -53,9 +53,13 @@ class DecompositionParams:
 
 
 def cache_dir() -> Path:
-    """The cache root: ``$EQUIGRASP_CACHE`` if set, else ``~/.cache/equigrasp``."""
+    """The cache root: ``$EQUIGRASP_CACHE`` if set, else ``$XDG_CACHE_HOME/equigrasp``, else
+    ``~/.cache/equigrasp``."""
     root = os.environ.get(CACHE_ENV)
-    return Path(root).expanduser() if root else Path.home() / ".cache" / "equigrasp"
+    if root:
+        return Path(root).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "equigrasp"
 
 
 def decomposition_key(mesh: trimesh.Trimesh, params: DecompositionParams) -> str:

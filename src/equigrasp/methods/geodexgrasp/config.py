@@ -13,7 +13,7 @@ from typing import Any
 
 from equigrasp.errors import require
 from equigrasp.models.denoiser import DenoiserConfig
-from equigrasp.models.diffusion.schedule import NoiseSchedule
+from equigrasp.models.diffusion.schedule import PREDICTIONS, TIMESTEP_SPACINGS, NoiseSchedule
 from equigrasp.models.ipdf import IPDFConfig
 from equigrasp.models.point_encoder import PointEncoderConfig
 from equigrasp.models.sim3 import Sim3EncoderConfig
@@ -53,9 +53,14 @@ class GeoDexGraspConfig:
             to sample).
         denoiser: the stage-3 config's fields other than ``pose_dim`` / ``cond_dim``
             (:class:`DenoiserConfig` or :class:`VNDenoiserConfig`); None: that network's defaults.
-        schedule: the DDPM noise schedule (Table 7).
+        schedule: the DDPM noise schedule (Table 7: linear, T = 100, which ends at abar_T = 0.60,
+            far from noise; docs/methods/geodexgrasp.md says what measured better).
+        prediction: what stage 3 outputs and is trained on (L1): "epsilon" (the paper's),
+            "sample" (h_0) or "v_prediction" (v = alpha eps - sigma h_0).
         sampler, sampler_steps, sampler_order: the reverse-process solver (Table 7: DPM-Solver++,
             10 steps, order 1).
+        timestep_spacing: the sampler's timesteps, "leading" (k T / n, the paper's: 10 of 100
+            steps start at t = 90) or "trailing" (they start at T - 1, where the chain is noise).
         weight_rotation, weight_directions: stage-2 loss weights.
         weight_noise, weight_contact, weight_penetration: stage-3 loss weights (eq. 18, L1 noise
             loss); in the pose stage the physics weights ramp linearly from 0 to theirs over its
@@ -85,9 +90,11 @@ class GeoDexGraspConfig:
     stage3: str = "points"
     denoiser: dict | None = None
     schedule: NoiseSchedule = field(default_factory=NoiseSchedule)
+    prediction: str = "epsilon"
     sampler: str = "dpmsolver++"
     sampler_steps: int = 10
     sampler_order: int = 1
+    timestep_spacing: str = "leading"
     weight_rotation: float = 1.0
     weight_directions: float = 1.0
     weight_noise: float = 1.0
@@ -113,6 +120,9 @@ class GeoDexGraspConfig:
         require(self.stage3 in STAGE3, f"stage3 must be one of {STAGE3}, got {self.stage3!r}")
         require(self.directions in DIRECTIONS, f"directions must be one of {DIRECTIONS}, got {self.directions!r}")
         require(self.sampler_order in (1, 2), f"sampler_order must be 1 or 2, got {self.sampler_order!r}")
+        require(self.prediction in PREDICTIONS, f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
+        require(self.timestep_spacing in TIMESTEP_SPACINGS,
+                f"timestep_spacing must be one of {TIMESTEP_SPACINGS}, got {self.timestep_spacing!r}")
         for name in ("num_points", "denoiser_points", "sampler_steps", "physics_ramp_steps", "hand_points"):
             value = getattr(self, name)
             require(isinstance(value, int) and value >= 1, f"{name} must be an integer >= 1, got {value!r}")

@@ -209,8 +209,9 @@ class GeoDexGrasp(torch.nn.Module):
                                 *self.shape_condition(features))
         else:
             eps = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features))
-        noise_loss = (eps - noise).abs().mean()  # L1 (Table 7)
-        x0 = cfg.schedule.predict_x0(h_t, eps, timesteps)
+        # L1 (Table 7) on what the network predicts: the noise (the paper's), h_0 or v
+        noise_loss = (eps - cfg.schedule.target(cfg.prediction, h0, noise, timesteps)).abs().mean()
+        x0 = cfg.schedule.to_eps_x0(cfg.prediction, eps, h_t, timesteps)[1]
         contact, penetration = self.physics_terms(x0, R, cloud, cloud_normals)
         # appendix B.2.3: physics weights ramp 0 -> 1 over stage 3's first physics_ramp_steps steps
         ramp = 1.0 if step is None else min(1.0, float(step) / cfg.physics_ramp_steps)
@@ -250,12 +251,13 @@ class GeoDexGrasp(torch.nn.Module):
         order = cfg.sampler_order if order is None else order
         require(isinstance(steps, int) and 1 <= steps <= cfg.schedule.num_train_timesteps,
                 f"steps must be an integer in [1, {cfg.schedule.num_train_timesteps}], got {steps!r}")
+        spacing = cfg.timestep_spacing
         if name == "dpmsolver++":
-            sampler = DPMSolverPlusPlus(cfg.schedule, order=order)
+            sampler = DPMSolverPlusPlus(cfg.schedule, order=order, timestep_spacing=spacing)
         elif name == "ddim":
-            sampler = DDIMSampler(cfg.schedule)
+            sampler = DDIMSampler(cfg.schedule, timestep_spacing=spacing)
         elif name == "ddpm":
-            sampler = DDPMSampler(cfg.schedule)
+            sampler = DDPMSampler(cfg.schedule, timestep_spacing=spacing)
         else:
             raise InvalidInputError(f"unknown sampler {name!r}; samplers: dpmsolver++, ddim, ddpm")
         sampler.set_timesteps(steps)
@@ -263,15 +265,35 @@ class GeoDexGrasp(torch.nn.Module):
 
     @torch.no_grad()
     def sample(self, cloud: torch.Tensor, n: int, *, generator: torch.Generator | None = None,
-               sampler: str | None = None, steps: int | None = None) -> Grasp:
+               sampler: str | None = None, steps: int | None = None,
+               rotation: torch.Tensor | None = None, translation: torch.Tensor | None = None) -> Grasp:
         """``n`` grasps for ``cloud`` ((N, 3) or (N, 6) with normals, object frame, m).
 
+        ``rotation``: (n, 3, 3) wrist rotations (object frame) to use instead of the IPDF's:
+        stage 3 alone then places the hand and its fingers (the diagnostic "oracle rotation",
+        or wrist orientations a user prescribes). Not for the coupled variant.
+        ``translation``: (n, 3) wrist positions (object frame) to keep, with ``rotation``: stage 3
+        then only closes the fingers (inpainting of the translation, :func:`sample_loop`'s ``known``).
+
         Draws, in order, from ``generator`` (default: seed 0): a subset of ``num_points`` points if
-        the cloud has more, the IPDF's n wrist rotations, the stage-3 point subset, the initial
-        noise (and the sampler's noise, for DDPM)."""
+        the cloud has more, the IPDF's n wrist rotations (unless given), the stage-3 point
+        subset, the initial noise (and the sampler's noise, for DDPM)."""
         cfg = self.config
         cloud = check_cloud(cloud, "GeoDexGrasp.sample").float()
         require(isinstance(n, int) and n >= 1, f"n must be a positive integer, got {n!r}")
+        if rotation is not None:
+            require(not cfg.coupled, "the coupled variant samples its own rotations; leave rotation out")
+            require(isinstance(rotation, torch.Tensor) and tuple(rotation.shape) == (n, 3, 3),
+                    f"rotation must be a ({n}, 3, 3) tensor, got {tuple(getattr(rotation, 'shape', ()))}")
+            rotation = rotation.float()
+            orthogonal = rotation @ rotation.transpose(1, 2) - torch.eye(3)
+            require(bool(torch.isfinite(rotation).all()) and float(orthogonal.abs().max()) < 1e-4
+                    and bool((torch.linalg.det(rotation) > 0).all()), "rotation must hold rotation matrices")
+        if translation is not None:
+            require(rotation is not None, "a given translation needs the given rotation too")
+            require(isinstance(translation, torch.Tensor) and tuple(translation.shape) == (n, 3)
+                    and bool(torch.isfinite(translation).all()),
+                    f"translation must be a finite ({n}, 3) tensor, got {tuple(getattr(translation, 'shape', ()))}")
         require(cloud.shape[1] == 6 or cfg.guidance_scale == 0,
                 "physics guidance needs normals: give an (N, 6) cloud or set guidance_scale 0")
         generator = torch.Generator().manual_seed(0) if generator is None else generator
@@ -286,7 +308,7 @@ class GeoDexGrasp(torch.nn.Module):
         features = self.features(points)
         if cfg.coupled:
             rotation = None
-        else:
+        elif rotation is None:
             xi = self.xi(features, self.directions(features, points))
             rotation = self.ipdf.sample(xi, None, n, generator=generator)[0]
         sub = torch.randperm(points.shape[1], generator=generator)[:cfg.denoiser_points]
@@ -301,21 +323,30 @@ class GeoDexGrasp(torch.nn.Module):
             tokens = self.denoiser.encode_points(points[:, sub] - features.centroid[:, None, :])
             frame = torch.eye(3).expand(n, 3, 3) if cfg.coupled else rotation
 
-            def model_fn(h, t, _):
+            def network(h, t):
                 return self.denoiser(h, t, tokens, frame, shape, scale)
         else:
             tokens, _ = self.denoiser.encode_points(canon)
 
-            def model_fn(h, t, _):
+            def network(h, t):
                 return self.denoiser(h, t, tokens=tokens, shape=shape, scale=scale)
+
+        def model_fn(h, t, _):  # the samplers take the noise estimate, whatever the network predicts
+            return cfg.schedule.to_eps_x0(cfg.prediction, network(h, t), h, t)[0]
 
         guidance = None
         if cfg.guidance_scale > 0:
             def guidance(x0, t):
                 return self.guidance_gradient(x0, rotation, canon.expand(n, -1, -1), canon_normals.expand(n, -1, -1))
 
+        known = None
+        if translation is not None:  # its normalised canonical part, R^T (t - c), is held fixed
+            pose = self.pose_vector(rotation, translation.float(), torch.zeros(n, cfg.dof), features.centroid)
+            mask = torch.zeros(cfg.pose_dim, dtype=torch.bool)
+            mask[:3] = True
+            known = (mask, self.normalizer.normalize(pose))
         h = sample_loop(model_fn, self.make_sampler(sampler, steps), (n, cfg.pose_dim), generator, guidance=guidance,
-                        guidance_scale=cfg.guidance_scale)
+                        guidance_scale=cfg.guidance_scale, known=known)
         R, t_hat, q = self.split_pose(self.normalizer.unnormalize(h), rotation)
         q = torch.minimum(torch.maximum(q, self.joint_limits[:, 0]), self.joint_limits[:, 1])
         t = features.centroid + (t_hat if cfg.coupled else (R @ t_hat[:, :, None])[:, :, 0])

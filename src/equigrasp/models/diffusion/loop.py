@@ -93,6 +93,7 @@ def sample_loop(
     guidance_scale: float = 1.0,
     init_sample: torch.Tensor | None = None,
     dtype: torch.dtype = torch.float32,
+    known: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """Run the reverse chain over ``scheduler.timesteps``; returns the clean sample (B, ...).
 
@@ -106,6 +107,11 @@ def sample_loop(
     output is replaced by the noise that this x0 implies, eps = (x_t - sqrt(abar_t) x0) /
     sqrt(1 - abar_t), so every sampler steps from the guided estimate. ``x0_pred`` is detached;
     a callback that needs autograd enables it itself (``with torch.enable_grad(): ...``).
+
+    Inpainting: ``known = (mask (D,) bool, values (B, D))`` fixes the masked coordinates of the
+    clean sample. At the start and after every step they are replaced by ``values`` noised to the
+    chain's current timestep with fresh noise from ``generator`` (replacement sampling, RePaint
+    without resampling), and the final sample carries ``values`` there exactly.
     """
     require_generator(generator, "sample_loop")
     if scheduler.num_inference_steps is None:
@@ -120,7 +126,26 @@ def sample_loop(
         )
         x = init_sample.detach().clone()
     schedule = scheduler.schedule
-    for t in scheduler.timesteps.tolist():
+
+    def clamp_known(x: torch.Tensor, t: int) -> torch.Tensor:
+        if known is None:
+            return x
+        mask, values = known
+        a, s = schedule.alpha_sigma(t)
+        noise = torch.randn(values.shape, generator=generator, device=generator.device, dtype=x.dtype)
+        x = x.clone()
+        x[:, mask] = (a * values.to(x) + s * noise)[:, mask]
+        return x
+
+    if known is not None:
+        mask, values = known
+        require(mask.dtype == torch.bool and tuple(mask.shape) == tuple(shape[1:]) and
+                tuple(values.shape) == tuple(shape),
+                f"known must be (mask {tuple(shape[1:])} bool, values {tuple(shape)}), got "
+                f"({tuple(mask.shape)} {mask.dtype}, {tuple(values.shape)})")
+    timesteps = scheduler.timesteps.tolist()
+    x = clamp_known(x, timesteps[0])
+    for k, t in enumerate(timesteps):
         t_batch = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
         with torch.no_grad():
             eps = model_fn(x, t_batch, cond)
@@ -133,4 +158,5 @@ def sample_loop(
             )
             eps = schedule.predict_eps(x, x0 - guidance_scale * grad.detach(), t)
         x = scheduler.step(eps, t, x, generator=generator).prev_sample
+        x = clamp_known(x, timesteps[k + 1] if k + 1 < len(timesteps) else -1)
     return x

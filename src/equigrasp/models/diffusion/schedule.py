@@ -27,6 +27,7 @@ from equigrasp.geometry.so3 import require_generator
 
 SCHEDULE_KINDS = ("linear", "scaled_linear", "cosine")
 TIMESTEP_SPACINGS = ("leading", "trailing")
+PREDICTIONS = ("epsilon", "sample", "v_prediction")  # what a denoiser outputs (diffusers' names)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +129,37 @@ class NoiseSchedule:
         a, s = self._coeffs(t, x_t)
         return (x_t - a * x0) / s
 
+    def velocity(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor | int) -> torch.Tensor:
+        """v = sqrt(abar_t) eps - sqrt(1 - abar_t) h_0 (Salimans & Ho 2022, the v-prediction target)."""
+        require(noise.shape == x0.shape, f"noise shape {tuple(noise.shape)} must equal x0 shape {tuple(x0.shape)}")
+        a, s = self._coeffs(t, x0)
+        return a * noise - s * x0
+
+    def target(self, prediction: str, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor | int) -> torch.Tensor:
+        """What a denoiser of kind ``prediction`` (:data:`PREDICTIONS`) is trained to output at
+        h_t = add_noise(x0, noise, t): the noise, the clean sample, or v."""
+        _check_prediction(prediction)
+        if prediction == "epsilon":
+            return noise
+        return x0 if prediction == "sample" else self.velocity(x0, noise, t)
+
+    def to_eps_x0(self, prediction: str, output: torch.Tensor, x_t: torch.Tensor,
+                  t: torch.Tensor | int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(eps, h_0) implied by a denoiser ``output`` of kind ``prediction`` at (x_t, t).
+
+        epsilon: h_0 = (x_t - sigma eps) / alpha; sample: eps = (x_t - alpha h_0) / sigma;
+        v: eps = alpha v + sigma x_t, h_0 = alpha x_t - sigma v (exact, since alpha^2 + sigma^2 = 1).
+        With a schedule whose last abar is ~0, only "sample" and "v_prediction" give a usable h_0
+        at the first sampling step (Lin et al. 2023)."""
+        _check_prediction(prediction)
+        require(output.shape == x_t.shape, f"output shape {tuple(output.shape)} must equal x_t shape {tuple(x_t.shape)}")
+        if prediction == "epsilon":
+            return output, self.predict_x0(x_t, output, t)
+        if prediction == "sample":
+            return self.predict_eps(x_t, output, t), output
+        a, s = self._coeffs(t, x_t)
+        return a * output + s * x_t, a * x_t - s * output
+
     def sample_timesteps(self, batch: int, generator: torch.Generator, device=None) -> torch.Tensor:
         """(batch,) long training timesteps, uniform on {0, ..., T-1}."""
         require_generator(generator, "NoiseSchedule.sample_timesteps")
@@ -188,3 +220,7 @@ class NoiseSchedule:
         a = abar.sqrt().to(device=x.device, dtype=x.dtype)
         s = (1.0 - abar).sqrt().to(device=x.device, dtype=x.dtype)
         return a, s
+
+
+def _check_prediction(prediction: str) -> None:
+    require(prediction in PREDICTIONS, f"prediction must be one of {PREDICTIONS}, got {prediction!r}")

@@ -1,0 +1,265 @@
+"""Which stage of a GeoDexGrasp model limits it? The diagnostic ladder, and subsets for memorisation.
+
+    python bench/diagnose.py ladder --model runs/gdg/model --data datasets/shadow-v1 \
+        --objects train:6,test:6 --n 32 [--rows full,oracle_rotation,...] [--out ladder.json]
+    python bench/diagnose.py subset --data datasets/shadow-v1 --objects household/cup --out /tmp/mem1
+
+``ladder`` judges (shake test, ``--preset``) grasps from each rung on the first K objects of
+each named split (those with passing grasps, sorted by id), ``--n`` grasps an object. Every
+oracle takes the object's passing dataset grasps in shard order (cycled to ``--n``):
+
+=================  ========================================================================
+row                grasps
+=================  ========================================================================
+full               the model: IPDF rotations, then stage 3
+oracle_rotation    the dataset's wrist rotations, stage 3 places the hand and the fingers
+oracle_rt          the dataset's rotations and translations, stage 3's joints (inpainting)
+mean_joints        the dataset's rotations and translations, the normaliser's mean joints
+geometric          rotations from geometry alone (palm against the inward normal at a
+                   random hull point, random roll about it), then stage 3
+retrieval          no learning: the nearest training object's passing grasps (by sorted
+                   principal extents), moved by centroid and principal axes onto the object
+dataset            the dataset's own passing grasps (what the rungs aim at)
+=================  ========================================================================
+
+``--refine STEPS`` adds each row refined (:func:`equigrasp.methods.refine.refine`). Prints a
+Markdown table (success, clean success: penetration <= 5 mm, mean penetration) per split and
+writes every figure to ``--out``.
+
+``subset`` writes a dataset folder that holds only the given objects of ``--data`` (their shards
+linked, not copied) with every one of them in train and val: the memorisation runs train on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from equigrasp._io import atomic_write
+from equigrasp.data.dataset import ObjectClouds, load_splits
+from equigrasp.data.shards import load_index, read_shard, shard_path, write_index
+from equigrasp.data.synthesis.init import hull_surface_samples, rotation_between
+from equigrasp.geometry.so3 import exp
+from equigrasp.grasp import Grasp
+from equigrasp.objects import load_object
+from equigrasp.sim import judge_grasps
+
+ROWS = ("full", "oracle_rotation", "oracle_rt", "mean_joints", "geometric", "retrieval", "dataset")
+CLEAN_MM = 5.0
+
+
+# ------------------------------------------------------------------------------------ inputs
+def passing(data: Path, object_id: str) -> Grasp:
+    shard = read_shard(shard_path(data, object_id))
+    return shard.grasp[np.flatnonzero(shard.success).tolist()]
+
+
+def cycled(grasp: Grasp, n: int) -> Grasp:
+    return grasp[[i % len(grasp) for i in range(n)]]
+
+
+def pick_objects(data: Path, spec: str) -> dict[str, list[str]]:
+    """``train:6,test:6`` -> the first 6 ids (sorted) with passing grasps of each split."""
+    index, splits, out = load_index(data)["objects"], load_splits(data), {}
+    for item in spec.split(","):
+        split, _, count = item.partition(":")
+        ids = [i for i in sorted(splits[split]) if index.get(i, {}).get("passed", 0) > 0]
+        out[split] = ids[:int(count)] if count else ids
+    return out
+
+
+def principal_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centroid, axes (3, 3) as columns, right-handed, signs fixed by the third moment, extents)."""
+    c = points.mean(0)
+    x = points - c
+    values, axes = np.linalg.eigh(x.T @ x / len(x))
+    axes = axes[:, ::-1].copy()
+    for k in range(3):
+        if np.mean((x @ axes[:, k]) ** 3) < 0:
+            axes[:, k] *= -1
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    return c, axes, np.sqrt(np.maximum(values[::-1], 0))
+
+
+# ------------------------------------------------------------------------------------ the rungs
+class Ladder:
+    def __init__(self, model, data: Path, n: int, seed: int = 0):
+        self.model, self.data, self.n, self.seed = model, data, n, seed
+        self.clouds = ObjectClouds(None, model.config.num_points)
+        self.train_ids = [i for i in load_splits(data)["train"] if load_index(data)["objects"].get(i, {}).get("passed")]
+        self._frames: dict[str, tuple] = {}
+
+    def cloud(self, object_id: str) -> torch.Tensor:
+        points, normals = self.clouds.full(object_id)
+        return torch.cat([points, normals], dim=1)
+
+    def generator(self, object_id: str, row: str) -> torch.Generator:
+        return torch.Generator().manual_seed(self.seed + sum(map(ord, object_id + row)))
+
+    def grasps(self, row: str, object_id: str) -> Grasp:
+        n, model = self.n, self.model
+        g = self.generator(object_id, row)
+        if row == "full":
+            return model.sample(self.cloud(object_id), n, generator=g)
+        if row == "dataset":
+            return cycled(passing(self.data, object_id), n)
+        if row == "retrieval":
+            return self.retrieval(object_id)
+        if row == "geometric":
+            return model.sample(self.cloud(object_id), n, generator=g, rotation=self.geometric_rotations(object_id, g))
+        truth = cycled(passing(self.data, object_id), n)
+        R = truth.rotation.float()
+        if row == "oracle_rotation":
+            return model.sample(self.cloud(object_id), n, generator=g, rotation=R)
+        if row == "oracle_rt":
+            return model.sample(self.cloud(object_id), n, generator=g, rotation=R, translation=truth.translation.float())
+        if row == "mean_joints":
+            mean = model.normalizer.unnormalize(torch.zeros(1, model.config.pose_dim))[:, 3:]
+            return Grasp(truth.hand, R, truth.translation.float(), mean.expand(n, -1).clone(), truth.joint_names)
+        raise ValueError(f"unknown row {row!r}; rows: {', '.join(ROWS)}")
+
+    def geometric_rotations(self, object_id: str, generator: torch.Generator) -> torch.Tensor:
+        hand = self.model.hand
+        _, normals = hull_surface_samples(load_object(object_id), self.n, generator)
+        palm = hand.palm_normal.double()
+        roll = (torch.rand(self.n, generator=generator, dtype=torch.float64) * 2 - 1) * torch.pi
+        R = rotation_between(palm, -normals.double()) @ exp(palm[None] * roll[:, None])
+        return R.float()
+
+    def frame(self, object_id: str) -> tuple:
+        if object_id not in self._frames:
+            self._frames[object_id] = principal_frame(self.clouds.full(object_id)[0].double().numpy())
+        return self._frames[object_id]
+
+    def retrieval(self, object_id: str) -> Grasp:
+        c, axes, extents = self.frame(object_id)
+        candidates = [i for i in self.train_ids if i != object_id]
+        nearest = min(candidates, key=lambda i: float(np.abs(np.log(self.frame(i)[2] / extents)).sum()))
+        c0, axes0, _ = self.frame(nearest)
+        A = torch.from_numpy(axes @ axes0.T)  # train principal frame -> this object's
+        source = cycled(passing(self.data, nearest), self.n)
+        R = (A @ source.rotation.double()).float()
+        t = (torch.from_numpy(c) + (source.translation.double() - torch.from_numpy(c0)) @ A.T).float()
+        return Grasp(source.hand, R, t, source.joints.float(), source.joint_names)
+
+
+def judge_row(grasps: Grasp, object_id: str, preset: str, workers: int) -> dict:
+    results = judge_grasps(grasps, object_id, preset, backend="process" if workers > 1 else "serial", workers=workers)
+    pen = np.array([1e3 * r.penetration for r in results])
+    ok = np.array([r.success for r in results])
+    return {"success": int(ok.sum()), "clean": int((ok & (pen <= CLEAN_MM)).sum()), "n": len(results),
+            "penetration_mm": float(pen.mean())}
+
+
+def ladder(args) -> None:
+    import dataclasses
+
+    from equigrasp.methods.geodexgrasp import GeoDexGrasp
+    from equigrasp.methods.refine import REFINE_CONFIG, refine
+
+    torch.set_num_threads(args.threads)
+    data = Path(args.data)
+    model = GeoDexGrasp.from_pretrained(args.model)
+    bench = Ladder(model, data, args.n, args.seed)
+    rows = args.rows.split(",")
+    unknown = sorted(set(rows) - set(ROWS))
+    if unknown:
+        sys.exit(f"unknown rows {unknown}; rows: {', '.join(ROWS)}")
+    objects = pick_objects(data, args.objects)
+    out = {"model": args.model, "data": args.data, "n": args.n, "preset": args.preset, "refine": args.refine,
+           "objects": objects, "cells": {}}
+    for split, ids in objects.items():
+        for row in rows:
+            variants = [row] + ([f"{row}+refine"] if args.refine else [])
+            for object_id in ids:
+                start = time.perf_counter()
+                grasps = bench.grasps(row, object_id)
+                cells = {row: judge_row(grasps, object_id, args.preset, args.workers)}
+                if args.refine:
+                    refined = refine(grasps, bench.cloud(object_id), model.hand,
+                                     dataclasses.replace(REFINE_CONFIG, iterations=args.refine),
+                                     generator=bench.generator(object_id, row + "refine"))
+                    cells[f"{row}+refine"] = judge_row(refined, object_id, args.preset, args.workers)
+                for name in variants:
+                    out["cells"].setdefault(split, {}).setdefault(name, {})[object_id] = cells[name]
+                print(f"{split} {row:16s} {object_id:40s} " + "  ".join(
+                    f"{k}: {v['success']}/{v['n']}" for k, v in cells.items())
+                      + f"  ({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
+    if args.out:
+        with atomic_write(args.out, "w") as f:
+            json.dump(out, f, indent=1)
+    print(table(out))
+
+
+def table(out: dict) -> str:
+    splits = list(out["cells"])
+    names = list(next(iter(out["cells"].values())))
+    head = "| what feeds the judge | " + " | ".join(f"{s}: success / clean / pen. mm" for s in splits) + " |"
+    lines = [head, "|---|" + "---|" * len(splits)]
+    for name in names:
+        cells = []
+        for split in splits:
+            per = out["cells"][split].get(name, {})
+            n = sum(v["n"] for v in per.values()) or 1
+            ok, clean = sum(v["success"] for v in per.values()), sum(v["clean"] for v in per.values())
+            pen = np.mean([v["penetration_mm"] for v in per.values()]) if per else float("nan")
+            cells.append(f"{100 * ok / n:.1f} % / {100 * clean / n:.1f} % / {pen:.1f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    sizes = ", ".join(f"{s}: {len(out['objects'][s])} objects" for s in splits)
+    return "\n".join(lines) + f"\n\n{out['n']} grasps an object ({sizes}), preset {out['preset']}"
+
+
+# ------------------------------------------------------------------------------------ subsets
+def subset(args) -> None:
+    data, out = Path(args.data).resolve(), Path(args.out)
+    ids = [i.strip() for i in args.objects.split(",") if i.strip()]
+    index = load_index(data)["objects"]
+    missing = [i for i in ids if i not in index]
+    if missing:
+        sys.exit(f"{data} has no shards for {missing}")
+    (out / "shards").mkdir(parents=True, exist_ok=True)
+    for object_id in ids:
+        link = shard_path(out, object_id)
+        if not link.exists():
+            os.symlink(shard_path(data, object_id), link)
+    with atomic_write(out / "splits.json", "w") as f:
+        json.dump({"format": "equigrasp-splits", "version": 1,
+                   "splits": {"train": sorted(ids), "val": sorted(ids), "test": []}}, f, indent=1)
+    write_index(out, {"subset_of": str(data), "objects": ids})
+    print(f"{out}: {len(ids)} objects of {data}, "
+          f"{sum(index[i]['passed'] for i in ids)} passing grasps, train = val")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("ladder", help="judge every rung of the ladder")
+    p.add_argument("--model", required=True)
+    p.add_argument("--data", required=True)
+    p.add_argument("--objects", default="train:6,test:6", help="SPLIT:K items (default train:6,test:6)")
+    p.add_argument("--rows", default=",".join(ROWS))
+    p.add_argument("--n", type=int, default=32)
+    p.add_argument("--refine", type=int, default=0, help="also judge each row after this many refinement steps")
+    p.add_argument("--preset", default="default")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None)
+    s = sub.add_parser("subset", help="a dataset folder of a few objects (train = val) for memorisation")
+    s.add_argument("--data", required=True)
+    s.add_argument("--objects", required=True, help="comma-separated object ids")
+    s.add_argument("--out", required=True)
+    args = parser.parse_args()
+    ladder(args) if args.command == "ladder" else subset(args)
+
+
+if __name__ == "__main__":
+    main()
