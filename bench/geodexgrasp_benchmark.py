@@ -45,7 +45,7 @@ from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.methods.base import OracleGenerator
 from equigrasp.methods.geodexgrasp import GeoDexGrasp
-from equigrasp.methods.refine import REFINE_CONFIG, Refined
+from equigrasp.methods.refine import ANNEAL_CONFIG, REFINE_CONFIG, Refined
 from equigrasp.methods.synthesis import SynthesisGenerator
 from equigrasp.objects import load_object
 
@@ -168,7 +168,7 @@ def main() -> None:
         print(json.dumps(rows[-1]), flush=True)
     if args.synth_iterations is not None:
         hand = get_hand(references[ids[0]].hand)
-        config = dataclasses.replace(REFINE_CONFIG, iterations=args.synth_iterations)
+        config = dataclasses.replace(ANNEAL_CONFIG, iterations=args.synth_iterations)
         sets = {i: SynthesisGenerator(hand, objects[i], config).sample(
             None, args.n, generator=torch.Generator().manual_seed(k)) for k, i in enumerate(ids)}
         rows.append({"method": f"synthesiser, {args.synth_iterations} steps from its own initialisation",

@@ -14,6 +14,7 @@ from equigrasp.data.synthesis.init import initial_poses
 from equigrasp.data.synthesis.optimise import (
     encode,
     evaluate,
+    initial_state,
     nearest_contacts,
     synthesise,
 )
@@ -162,3 +163,23 @@ def test_energy_scores_are_minus_the_starting_energy_and_rank_hovering_hands_las
         torch.testing.assert_close(energy_scores(grasps, cloud, hand, CONFIG), scores)
     finally:
         refine_module.SCORE_CHUNK = chunk
+
+
+def test_the_default_refinement_only_polishes_no_grasp_gets_worse():
+    """REFINE_CONFIG never keeps a step that raises a grasp's energy (T = 1e-4), keeps each
+    grasp's contacts and moves the hand by small steps: every grasp ends no worse than it began."""
+    from equigrasp.methods.refine import REFINE_CONFIG
+
+    hand = get_hand("shadow")
+    start = start_grasps(hand)
+    cloud = sphere_cloud(2048).float()
+    obj = CloudObject(cloud)
+    config = dataclasses.replace(REFINE_CONFIG, batch_size=len(start), num_object_points=256, iterations=40)
+    problem = SynthesisProblem.build(hand, obj, config, torch.Generator().manual_seed(0))
+    first = initial_state(problem, torch.Generator().manual_seed(1), start=start)
+    result = synthesise(hand, obj, config, generator=torch.Generator().manual_seed(1), start=start, problem=problem)
+    assert bool((result.energy <= first.energy + 1e-3).all()), (first.energy, result.energy)
+    assert float(result.energy.mean()) < float(first.energy.mean())  # and it does polish
+    moved = (result.translation - start.translation.double()).norm(dim=-1)
+    # RMSProp's steps are ~step_size per coordinate on average over the batch: 40 of them
+    assert float(moved.mean()) < 40 * REFINE_CONFIG.step_size * 3 ** 0.5

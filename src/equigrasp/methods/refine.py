@@ -5,8 +5,9 @@ or sink into it; the judge closes the fingers from where they are, so both fail.
 :func:`~equigrasp.data.synthesis.optimise.synthesise` from those grasps (``start=``) on the same
 oriented cloud the model saw (:class:`~equigrasp.objects.cloud.CloudObject`: no mesh needed),
 with the DexGraspNet energy (force closure, contact distance, penetration, self penetration,
-joint limits) and the synthesiser's own annealing schedule, cut short (:data:`REFINE_CONFIG`). This is the
-field's test-time optimisation (DexGraspNet's and UniDexGrasp's learned baselines use one); the
+joint limits), as a polish (:data:`REFINE_CONFIG`): small steps that never raise a grasp's
+energy, no restart of the annealing, no contact resampling. This is the field's test-time
+optimisation (DexGraspNet's and UniDexGrasp's learned baselines use one); the
 benchmark reports models with and without it.
 
 Refined grasps are no longer exactly equivariant: RMSProp scales each coordinate by its own
@@ -34,12 +35,18 @@ from equigrasp.methods.synthesis import result_grasps
 from equigrasp.objects.cloud import CloudObject
 
 # The synthesiser's own "fast" schedule (DexGraspNet's weights and annealing curve at twice its
-# pace), stopped after 300 of its 1500 steps. On allegro-v1's test objects a small model's
-# grasps went from 2.3 % to 17.2 % success with it (16 per object; a lower starting temperature,
-# T0 = 1: 14.1 %; 100 steps: 10.2 %), while the synthesiser from its own initialisation reached
-# 1.6 % in the same 300 steps (a scratch run during development, not a bench/ command). On
-# shadow-v1's test objects the shipped model goes from 3.5 % to 5.3 %: BENCHMARKS.md.
-REFINE_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=300)
+# pace), stopped after 300 of its 1500 steps: what `--refine` was before issue 17. It restarts the
+# annealing at T0 = 18 with 5 mm steps and resamples contacts, which re-synthesises rather than
+# polishes: on 64 passing shadow-v1 test grasps (4 objects) only 7.8 % still passed after it.
+# bench/geodexgrasp_benchmark.py keeps it for its "synthesiser from its own start" row.
+ANNEAL_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=300)
+# A polish: the same energy, 0.5 mm / 0.0005 rad RMSProp steps that do not decay, no contact
+# resampling, and a Metropolis temperature of 1e-4, so a step that raises a grasp's energy is
+# all but never kept (the energy only falls, and stops falling where a step no longer helps).
+# The same 64 passing grasps: 98.4 % still pass after 100 steps (/tmp script of issue 17,
+# bench/diagnose.py's "dataset+refine" row measures it on any split).
+REFINE_CONFIG = dataclasses.replace(SYNTHESIS_PRESETS["fast"], iterations=100, step_size=0.0005,
+                                    step_size_period=10**6, starting_temperature=1e-4, switch_probability=0.0)
 SCORE_CHUNK = 512
 
 
