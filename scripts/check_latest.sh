@@ -38,7 +38,7 @@ for d in sorted(importlib.metadata.distributions(), key=lambda d: name(d.metadat
         print(f"  {n}: {lock.get(n, 'not in the lock')} -> {v}")
 print(f"  ({same} packages as locked)")
 PY
-echo "== newer releases that pyproject.toml's ranges keep out"
+echo "== newer releases that the ranges (ours or our dependencies') keep out"
 "$work/venv/bin/python" -m pip list --outdated 2>/dev/null | tail -n +3 | sed 's/^/  /' || true
 echo "== the suite, in this checkout, on the fresh venv"
 "$work/venv/bin/python" -m pytest -p no:cacheprovider "$@"
