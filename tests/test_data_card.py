@@ -86,3 +86,28 @@ def test_the_card_gives_the_share_of_passing_grasps_with_positive_q1(tmp_path):
                 Shard(shard.grasp, shard.success, shard.reason, shard.metrics | {"q1": q1}, shard.attrs))
     assert math.isclose(dataset_stats(tmp_path)["q1_positive"], 2 / 3)
     assert "Q1 > 0 for 67 % of them" in dataset_card(tmp_path, "tiny")
+
+
+def test_the_card_gives_the_pass_rate_of_each_judge_and_the_subsets(tmp_path):
+    from equigrasp.data.shards import Shard, read_shard, thin_failed
+    from equigrasp.data.splits import save_subsets
+
+    build(tmp_path)
+    for object_id, verdict in (("household/mug", [1, 1, 0, 0, 0, 1]), ("primitives/sphere_r040", [1, 0, 0, 0, 0, 0])):
+        shard = read_shard(shard_path(tmp_path, object_id))  # rows 0, 2, 4 pass the main judge
+        shard = Shard(shard.grasp, shard.success, shard.reason,
+                      shard.metrics | {"judge_dexgraspbench": np.array(verdict, np.float32)}, shard.attrs)
+        write_shard(shard_path(tmp_path, object_id), thin_failed(shard, 0))  # counts survive the thinning
+    write_index(tmp_path, {"hand": "shadow", "judge": "default", "command": "synth",
+                           "out_of_range": {"range_m": {"min_longest": 0.04, "max_longest": 0.25, "max_shortest": 0.12},
+                                            "count": 2, "reasons": {"longest extent < 40 mm": 2}}})
+    save_subsets(tmp_path, ["household/mug"], {"train_1": ["household/mug", "household/mug@0.80"]}, seed=0)
+    s = dataset_stats(tmp_path)
+    assert s["judges"]["dexgraspbench"]["passed"] == 4 and math.isclose(s["judges"]["dexgraspbench"]["pass_rate"], 4 / 12)
+    assert math.isclose(s["judges"]["dexgraspbench"]["of_passed"], 2 / 6)  # rows 0 of both objects
+    card = dataset_card(tmp_path, "tiny")
+    assert "pass rate of raw candidates 50.0 %" in card
+    assert "The `dexgraspbench` shake test (metric `judge_dexgraspbench`) passes 33.3 % of all candidates (4); " \
+           "33.3 % of the grasps that passed the `default` test pass it too." in card
+    assert "| passed dexgraspbench |" in card and "`train_1` 1 objects (2 instances)" in card
+    assert "2 objects, 2 with longest extent < 40 mm" in card

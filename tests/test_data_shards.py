@@ -113,3 +113,23 @@ def test_reasons_are_stored_compressed_and_read_back_as_str(tmp_path):
     with h5py.File(path) as f:
         assert f["labels/reason"].compression == "gzip"
     assert read_shard(path).reason == shard.reason
+
+
+def test_thinning_keeps_every_grasp_that_passes_any_judge_and_counts_each_judge(tmp_path):
+    shard = make_shard(b=9)  # rows 0, 2, 4, 6, 8 pass the judge
+    other = np.array([0, 1, 0, 0, 0, 1, 1, 0, 0], dtype=np.float32)  # a second judge passes rows 1, 5, 6
+    shard = Shard(shard.grasp, shard.success, shard.reason, shard.metrics | {"judge_dexgraspbench": other},
+                  shard.attrs)
+    assert shard.judge_counts() == {"dexgraspbench": 3}
+    np.testing.assert_array_equal(shard.passes_any(), [1, 1, 1, 0, 1, 1, 1, 0, 1])
+    thin = thin_failed(shard, 1)  # rows 3 and 7 fail both judges: row 3 is kept
+    np.testing.assert_array_equal(thin.grasp.joints.numpy(), shard.grasp.joints[[0, 1, 2, 3, 4, 5, 6, 8]].numpy())
+    assert thin.attrs["judge_passed"] == {"dexgraspbench": 3} and thin.candidates == 9
+    back = read_shard(write_shard(shard_path(tmp_path, shard.object_id), thin_failed(thin, 0)))
+    assert len(back.grasp) == 7 and back.judge_counts() == {"dexgraspbench": 3}
+    np.testing.assert_array_equal(back.judge_verdicts()["dexgraspbench"], other[[0, 1, 2, 4, 5, 6, 8]] > 0)
+    assert write_index(tmp_path)["objects"][shard.object_id]["judge_passed"] == {"dexgraspbench": 3}
+    # a shard thinned before the counts were recorded cannot tell them
+    old = Shard(thin.grasp, thin.success, thin.reason, thin.metrics, {"keep_failed": 1, "candidates": 9})
+    assert old.judge_counts() is None and "judge_passed" not in thin_failed(old, 0).attrs
+    assert make_shard().judge_counts() == {}  # no judge_* verdicts

@@ -88,3 +88,22 @@ def test_shadow_builds_quickly():
     start = time.process_time()  # CPU time of this process: other jobs on the machine do not count
     HandModel(get_spec("shadow"))
     assert time.process_time() - start < 5.0
+
+
+@pytest.mark.parametrize("name", hand_names())
+def test_every_hand_declares_the_object_sizes_it_can_hold(name):
+    extent = get_spec(name).graspable_extent
+    assert extent is not None and 0 < extent.min_longest < extent.max_longest and extent.max_shortest > 0
+    assert extent.why_not([extent.min_longest, extent.min_longest, extent.min_longest]) is None
+    assert extent.why_not([0.5 * extent.min_longest] * 3).startswith("longest extent <")
+    assert extent.why_not([1.1 * extent.max_longest, 0.01, 0.01]).startswith("longest extent >")
+    too_thick = min(1.1 * extent.max_shortest, extent.max_longest)
+    assert extent.why_not([extent.max_longest, too_thick, too_thick]).startswith("shortest extent >")
+
+
+def test_shadow_range_is_what_the_v1_data_supports():
+    extent = get_spec("shadow").graspable_extent
+    assert extent.why_not([0.04, 0.04, 0.04]) is None  # shadow-v1: 40 mm objects pass 10-17 %
+    assert extent.why_not([0.188, 0.121, 0.136]) == "shortest extent > 120 mm (121 mm)"  # piggybank: 0 of 1024
+    with pytest.raises(ValueError, match="min_longest"):
+        type(extent)(min_longest=0.3, max_longest=0.2, max_shortest=0.1)

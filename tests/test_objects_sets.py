@@ -9,8 +9,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from equigrasp.errors import MissingExtraError, UnknownNameError
-from equigrasp.objects import load_object, object_set, object_set_names, object_sizes
+from equigrasp.errors import InvalidInputError, MissingExtraError, UnknownNameError
+from equigrasp.objects import (
+    load_object,
+    object_extents,
+    object_set,
+    object_set_names,
+    object_sizes,
+    scaled_object_id,
+    split_scale,
+)
 from equigrasp.objects import shapes as shapes_module
 from equigrasp.objects.primitives import primitive_dimensions, primitive_extents
 from extras import needs_household, needs_shapes
@@ -164,3 +172,63 @@ def test_shapes_load_united_and_match_listed_sizes(key):
     scale = (listed / raw.extents).mean()
     assert obj.mesh.area < raw.area * scale**2
     assert obj.volume == pytest.approx(raw.volume * scale**3, rel=5e-3)
+
+
+def _same_parts(scaled, base, scale):
+    a, b = scaled.convex_parts(), base.convex_parts()
+    assert len(a) == len(b)
+    for part, base_part in zip(a, b):
+        np.testing.assert_allclose(part.vertices, scale * base_part.vertices, atol=1e-12)
+        np.testing.assert_array_equal(part.faces, base_part.faces)
+
+
+def test_a_scaled_instance_is_the_base_scaled_about_its_origin_with_scaled_parts():
+    base = load_object("primitives/box_x050_y030_z120")
+    scaled = load_object("primitives/box_x050_y030_z120@0.80")
+    assert scaled.name == "primitives/box_x050_y030_z120@0.80"
+    np.testing.assert_allclose(scaled.extents, 0.8 * base.extents, atol=1e-12)
+    np.testing.assert_allclose(scaled.bounds, 0.8 * base.bounds, atol=1e-12)  # about the frame origin
+    assert scaled.volume == pytest.approx(0.8**3 * base.volume, rel=1e-9)
+    _same_parts(scaled, base, 0.8)
+    np.testing.assert_allclose(object_extents("primitives/box_x050_y030_z120@0.80"), scaled.extents, atol=1e-12)
+
+
+def test_a_scaled_torus_reuses_the_base_decomposition(monkeypatch):
+    import equigrasp.objects.model as model
+
+    base = load_object("primitives/torus_r040_t010")  # not convex: CoACD parts (disk cache)
+    base_parts = base.convex_parts()
+    calls = []
+    monkeypatch.setattr(model, "coacd_parts", lambda mesh, params=None: calls.append(mesh) or base_parts)
+    scaled = load_object("primitives/torus_r040_t010@1.25")
+    assert len(calls) == 1 and np.allclose(calls[0].vertices, base.mesh.vertices)  # of the base mesh, once
+    scaled.convex_parts()
+    assert len(calls) == 1  # the scaled object's parts are its own shipped parts
+    _same_parts(scaled, base, 1.25)
+
+
+@needs_household
+def test_a_scaled_household_object_has_the_scaled_shipped_parts():
+    base, scaled = load_object("household/mug"), load_object("household/mug@1.25")
+    np.testing.assert_allclose(scaled.extents, 1.25 * base.extents, atol=1e-12)
+    _same_parts(scaled, base, 1.25)
+
+
+def test_scale_suffixes_are_checked_with_the_allowed_form():
+    assert split_scale("shapes/000@0.80") == ("shapes/000", 0.8)
+    assert split_scale("shapes/000") == ("shapes/000", 1.0)
+    assert split_scale("shapes/000@4.00") == ("shapes/000", 4.0)
+    assert scaled_object_id("shapes/000", 0.8) == "shapes/000@0.80"
+    assert scaled_object_id("shapes/000", 1.0) == "shapes/000"  # the base id is the canonical id
+    for bad in ("0.8", "0.800", "5.00", "0.20", "abc", "-1.00", "", "0.80@0.80", " 0.80"):
+        with pytest.raises(InvalidInputError, match="exactly 2 decimals in"):
+            load_object(f"primitives/sphere_r040@{bad}")
+    with pytest.raises(InvalidInputError, match="write 'primitives/sphere_r040'"):
+        load_object("primitives/sphere_r040@1.00")
+    for bad in (0.1, 4.5):
+        with pytest.raises(InvalidInputError, match=r"\[0.25, 4.00\]"):
+            scaled_object_id("primitives/sphere_r040", bad)
+    with pytest.raises(InvalidInputError, match="already a scaled instance"):
+        scaled_object_id("primitives/sphere_r040@0.80", 1.25)
+    with pytest.raises(UnknownNameError, match="sphere_r030"):
+        load_object("primitives/sphere_r031@0.80")

@@ -301,3 +301,76 @@ def test_the_index_records_every_command_that_built_the_folder(tmp_path):
     assert "these commands, in this order" in card and "synth all\nsynth one more round\n" in card
     run_synthesis("shadow", OBJECTS, tmp_path, max_rounds=2, **kwargs)  # from Python: recorded as the call
     assert load_index(tmp_path)["info"]["commands"][-1].startswith("run_synthesis('shadow', ")
+
+
+def test_scaled_instances_second_judge_and_pinned_splits(tmp_path):
+    from equigrasp.data.dataset import load_splits, save_splits
+    from equigrasp.data.splits import load_subsets
+    from equigrasp.objects import load_object
+    from equigrasp.sim import judge_grasps
+
+    earlier = tmp_path / "v1"
+    save_splits(earlier, {"train": [OBJECTS[0]], "val": [], "test": [OBJECTS[1]]})
+    kwargs = dict(config=TINY, workers=1, scales=[0.8, 1.25], also_judge=["dexgraspbench"], splits_from=earlier)
+    log = io.StringIO()
+    index = run_synthesis("shadow", OBJECTS + ["primitives/sphere_r020"], tmp_path / "v2", stream=log, **kwargs)
+    dropped = {"primitives/sphere_r020@0.80": "longest extent < 40 mm (32 mm)"}  # 40 mm x 0.8
+    assert index["info"]["out_of_range"]["objects"] == dropped and index["info"]["out_of_range"]["count"] == 1
+    assert "1 of 9 objects left out, outside the hand's graspable range: 1 longest extent < 40 mm" in log.getvalue()
+    built = {f"{b}{s}" for b in OBJECTS + ["primitives/sphere_r020"] for s in ("", "@0.80", "@1.25")} - set(dropped)
+    assert set(index["objects"]) == built
+    made = [line.split(":")[0].strip() for line in log.getvalue().splitlines() if line.startswith("  ")]
+    assert set(made[:3]) == {OBJECTS[1], f"{OBJECTS[1]}@0.80", f"{OBJECTS[1]}@1.25"}  # the test split first
+
+    object_id = f"{OBJECTS[0]}@1.25"
+    shard = read_shard(shard_path(tmp_path / "v2", object_id))
+    verdict = shard.metrics["judge_dexgraspbench"]
+    assert verdict.shape == (4,) and verdict.dtype == np.float32 and set(np.unique(verdict)) <= {0.0, 1.0}
+    again = judge_grasps(shard.grasp, load_object(object_id), "dexgraspbench", backend="serial")
+    np.testing.assert_array_equal(verdict, [r.success for r in again])  # the verdict of the stored grasps
+    assert shard.attrs["also_judge"] == ["dexgraspbench"] and shard.attrs["judge_passed"] == {
+        "dexgraspbench": int(verdict.sum())} == index["objects"][object_id]["judge_passed"]
+    assert shard.attrs["also_judge_seconds"]["dexgraspbench"] > 0
+
+    splits = load_splits(tmp_path / "v2")
+    assert splits["test"] == sorted(f"{OBJECTS[1]}{s}" for s in ("", "@0.80", "@1.25"))
+    assert {f"{OBJECTS[0]}{s}" for s in ("", "@0.80", "@1.25")} <= set(splits["train"])
+    assert load_subsets(tmp_path / "v2")["train_1"] == sorted(f"{OBJECTS[0]}{s}" for s in ("", "@0.80", "@1.25"))
+
+    log = io.StringIO()
+    run_synthesis("shadow", OBJECTS + ["primitives/sphere_r020"], tmp_path / "v2", stream=log, **kwargs)
+    assert "8 already done, 0 to make" in log.getvalue()
+    save_splits(tmp_path / "other", {"train": OBJECTS, "val": [], "test": []})
+    for change, key in (({"also_judge": []}, "also_judge"), ({"splits_from": tmp_path / "other"}, "splits_from")):
+        with pytest.raises(InvalidInputError, match=key):
+            run_synthesis("shadow", OBJECTS, tmp_path / "v2", stream=io.StringIO(), **(kwargs | change))
+
+
+def test_a_second_judge_survives_top_ups_and_refuses_shards_judged_otherwise():
+    from equigrasp.data.synthesis.pipeline import dexterous_shard
+
+    first = dexterous_shard("shadow", OBJECTS[0], TINY, also_judge=["dexgraspbench"], keep_failed=1)
+    grown = dexterous_shard("shadow", OBJECTS[0], TINY, also_judge=["dexgraspbench"], max_rounds=2, previous=first)
+    fresh = dexterous_shard("shadow", OBJECTS[0], TINY, also_judge=["dexgraspbench"], max_rounds=2, keep_failed=1)
+    np.testing.assert_array_equal(grown.metrics["judge_dexgraspbench"], fresh.metrics["judge_dexgraspbench"])
+    assert grown.attrs["judge_passed"] == fresh.attrs["judge_passed"] and grown.candidates == 8
+    with pytest.raises(InvalidInputError, match="other options"):
+        dexterous_shard("shadow", OBJECTS[0], TINY, max_rounds=2, previous=first)
+    for bad in (["default"], ["dexgraspbench", "dexgraspbench"], "dexgraspbench"):
+        with pytest.raises(InvalidInputError, match="also_judge"):
+            dexterous_shard("shadow", OBJECTS[0], TINY, also_judge=bad)
+
+
+def test_bad_scales_and_judges_fail_before_any_work(tmp_path, capsys):
+    from equigrasp.cli import main
+
+    base = ["synth", "--hand", "shadow", "--objects", OBJECTS[0], "--out", str(tmp_path), "--workers", "1"]
+    for extra, message in ((["--scales", "0.8,big"], "comma-separated numbers"),
+                           (["--scales", "1.0"], "not be 1.00"), (["--scales", "0.1"], "0.25, 4.00"),
+                           (["--also-judge", "default"], "not the judge"), (["--also-judge", "nojudge"], "nojudge"),
+                           (["--splits-from", str(tmp_path / "none")], "no splits.json")):
+        assert main(base + extra) == 2
+        assert message in capsys.readouterr().err, extra
+    with pytest.raises(InvalidInputError, match="graspable range of shadow"):
+        run_synthesis("shadow", "primitives/sphere_r020@0.80", tmp_path, config=TINY, workers=1, stream=io.StringIO())
+    assert not (tmp_path / "shards").exists()

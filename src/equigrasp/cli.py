@@ -128,7 +128,8 @@ def _synth(args: argparse.Namespace) -> int:
     command = shlex.join(["equigrasp", *args.argv])
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
                           target_passed=args.target_passed, max_rounds=args.max_rounds, keep_failed=args.keep_failed,
-                          workers=args.workers, ray_address=args.ray_address,
+                          scales=_scales(args.scales), also_judge=_names(args.also_judge),
+                          splits_from=args.splits_from, workers=args.workers, ray_address=args.ray_address,
                           info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     kept, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
@@ -140,6 +141,19 @@ def _synth(args: argparse.Namespace) -> int:
         print(f"{len(index['objects'])} objects, {passed}/{candidates} candidates passed the judge"
               + (f", {kept} grasps kept" if kept != candidates else "") + f" -> {args.out}")
     return 0
+
+
+def _scales(text: str | None) -> list[float]:
+    from equigrasp.errors import InvalidInputError
+
+    try:
+        return [float(item) for item in _names(text)]
+    except ValueError:
+        raise InvalidInputError(f"--scales takes comma-separated numbers like 0.80,1.25, got {text!r}") from None
+
+
+def _names(text: str | None) -> list[str]:
+    return [item.strip() for item in (text or "").split(",") if item.strip()]
 
 
 def _card(args: argparse.Namespace) -> int:
@@ -222,6 +236,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep every passing candidate but only the first K failing ones per object (default: all)")
     p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
+    p.add_argument("--also-judge", default=None, metavar="PRESETS",
+                   help="comma-separated further shake-test presets; each candidate's verdict is metric judge_<preset>")
+    p.add_argument("--scales", default=None, metavar="S1,S2",
+                   help="also build every object at these scales (ids <set>/<key>@0.80); objects outside the hand's "
+                   "graspable range are left out")
+    p.add_argument("--splits-from", default=None, metavar="DIR",
+                   help="an earlier dataset whose objects keep their split (test stays test); splits over base "
+                   "objects with nested training subsets (subsets.json)")
     p.add_argument("--json", action="store_true", help="one JSON summary on stdout (progress stays on stderr)")
     p.set_defaults(run=_synth)
 

@@ -21,7 +21,7 @@ def dataset_stats(root: str | Path) -> dict:
     root = Path(root)
     index = load_index(root)
     splits = _splits(root)
-    rows, passing_penetration, passing_q1, judged = [], [], [], []
+    rows, passing_penetration, passing_q1, both = [], [], [], {}
     for object_id, path in sorted(finished_objects(root).items()):  # the shards, not a stale index
         shard = read_shard(path, validate=False)
         ok = shard.success
@@ -31,7 +31,8 @@ def dataset_stats(root: str | Path) -> dict:
             passing_penetration.append(m["penetration"][ok])
         if "q1" in m:
             passing_q1.append(m["q1"][ok])
-        judged += [np.asarray(v) for k, v in m.items() if k.startswith("judge_")]
+        for preset, verdict in shard.judge_verdicts().items():  # every passing row is kept, so this is exact
+            both[preset] = both.get(preset, 0) + int((verdict & ok).sum())
         rows.append({
             "object_id": object_id, "split": splits.get(object_id, "-"), "candidates": shard.candidates,
             "kept": len(ok), "passed": int(ok.sum()), "keep_failed": shard.attrs.get("keep_failed"),
@@ -43,6 +44,7 @@ def dataset_stats(root: str | Path) -> dict:
             "core_seconds": float(shard.attrs.get("seconds", math.nan)),
             "rounds": shard.attrs.get("rounds", 1),
             "reasons": shard.reason_counts(),
+            "judge_passed": shard.judge_counts(),
             "skipped": shard.attrs.get("skipped"),
         })
     candidates = sum(r["candidates"] for r in rows)
@@ -55,8 +57,32 @@ def dataset_stats(root: str | Path) -> dict:
             "penetration_mm": 1000 * float(all_pen.mean()) if len(all_pen) else math.nan,
             "q1_positive": _positive_fraction(passing_q1),
             "core_seconds": float(np.nansum([r["core_seconds"] for r in rows])),
-            "shared_judge_pass_rate": float(np.concatenate(judged).mean()) if judged else None,
+            "judges": _judge_totals(rows, both, candidates, passed),
+            "subsets": _subset_counts(root),
             "split_counts": {s: sum(1 for r in rows if r["split"] == s) for s in ("train", "val", "test")}}
+
+
+def _judge_totals(rows: list[dict], both: dict[str, int], candidates: int, passed: int) -> dict:
+    """Per further judge (metric ``judge_<preset>``): candidates that passed it (None where a shard
+    thinned before the counts were recorded hides them), their share of all candidates, and the
+    share of the main test's passes that pass it too."""
+    totals = {}
+    for preset in sorted(both):
+        counts = [r["judge_passed"] for r in rows if r["kept"]]
+        known = all(c is not None and preset in c for c in counts)
+        n = sum(c[preset] for c in counts) if known else None
+        totals[preset] = {"passed": n, "pass_rate": n / candidates if known and candidates else None,
+                          "of_passed": both[preset] / passed if passed else math.nan}
+    return totals
+
+
+def _subset_counts(root: Path) -> dict[str, tuple[int, int]] | None:
+    """``subsets.json``'s subsets: name -> (base objects, instances), or None without the file."""
+    if not (root / "subsets.json").is_file():
+        return None
+    from equigrasp.data.splits import group_by_base, load_subsets
+
+    return {name: (len(group_by_base(ids)), len(ids)) for name, ids in load_subsets(root).items()}
 
 
 def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = None,
@@ -80,16 +106,32 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
              + ("." if s["q1_positive"] is None else
                 f"; Q1 > 0 for {100 * s['q1_positive']:.0f} % of them (Ferrari-Canny of the synthesised pose's "
                 "contacts within 5 mm, one per finger and the palm, before the judge closes the hand)."), ""]
-    if s["shared_judge_pass_rate"] is not None and not s["keep_failed"]:  # over kept rows it would depend on K
-        lines += [f"The shared judge (`{info.get('judge', 'default')}` shake test) passes "
-                  f"{100 * s['shared_judge_pass_rate']:.1f} % of all candidates (metric `judge_*`).", ""]
+    for preset, j in s["judges"].items():
+        rate = "" if j["pass_rate"] is None else f"passes {100 * j['pass_rate']:.1f} % of all candidates ({j['passed']}); "
+        lines += [f"The `{preset}` shake test (metric `judge_{preset}`) {rate}{100 * j['of_passed']:.1f} % of the "
+                  f"grasps that passed {_short_test_name(info)} pass it too.", ""]
+    dropped = info.get("out_of_range") or {}
+    if dropped.get("count"):
+        r = dropped["range_m"]
+        lines += [f"Left out as outside the hand's graspable range (longest extent {1000 * r['min_longest']:.0f}-"
+                  f"{1000 * r['max_longest']:.0f} mm, shortest at most {1000 * r['max_shortest']:.0f} mm): "
+                  f"{dropped['count']} objects, " + ", ".join(f"{n} with {why}" for why, n in dropped["reasons"].items())
+                  + " (index.json `info.out_of_range` lists them).", ""]
+    if s["subsets"]:
+        lines += ["Nested training subsets for a scaling curve (`subsets.json`, each holding every scale of its "
+                  "base objects and the smaller subsets): "
+                  + ", ".join(f"`{name}` {bases} objects ({n} instances)" for name, (bases, n) in s["subsets"].items())
+                  + ".", ""]
     if notes:
         lines += [notes, ""]
-    lines += ["| object | split | candidates | passed | pen. mean / max (mm) | Q1 > 0 | joint std (rad) "
-              "| rot. div. (deg) | rounds | core s |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+    judges = list(s["judges"])
+    lines += ["| object | split | candidates | passed | " + "".join(f"passed {p} | " for p in judges)
+              + "pen. mean / max (mm) | Q1 > 0 | joint std (rad) | rot. div. (deg) | rounds | core s |",
+              "|---|---|---|---|" + "---|" * len(judges) + "---|---|---|---|---|---|"]
     for r in s["objects"]:
+        counts = r["judge_passed"] or {}
         lines.append(f"| `{r['object_id']}` | {r['split']} | {r['candidates']} | {r['passed']} | "
+                     + "".join(f"{counts.get(p, '-')} | " for p in judges) +
                      f"{_fmt(r['penetration_mm'])} / {_fmt(r['penetration_max_mm'])} | "
                      f"{_fmt(100 * r['q1_positive'], 0)} % | {_fmt(r['joint_std_rad'], 3)} | "
                      f"{_fmt(r['rotation_diversity_deg'], 1)} | {r['rounds']} | {_fmt(r['core_seconds'], 0)} |")
@@ -120,6 +162,10 @@ def _test_name(info: dict) -> str:
         return ("the gravity-on lift-and-shake test (`equigrasp.sim.lift`; the shared judge's verdict is "
                 f"metric `judge_{info.get('judge', 'default')}`)")
     return f"the `{info.get('judge', 'default')}` shake test"
+
+
+def _short_test_name(info: dict) -> str:
+    return "the lift test" if info.get("hand") == "panda" else f"the `{info.get('judge', 'default')}` test"
 
 
 def _penetration_name(info: dict) -> str:

@@ -18,11 +18,17 @@ made). Datasets are stored with HDF5's shuffle + gzip filters. A shard is writte
 one that exists is complete: a run that is killed and restarted skips the shards it finds
 (:func:`finished_objects`).
 
-A shard may hold only some of the failing candidates (:func:`thin_failed`: every passing one and
-the first ``keep_failed`` failing ones, in synthesis order). Its ``attrs`` then keep the counts of
-everything judged: ``candidates`` (how many), ``reasons`` (reason -> how many) and
-``keep_failed``; :attr:`Shard.candidates` and :meth:`Shard.reason_counts` read them (a shard
-without them holds every candidate).
+Verdicts of further judges are metrics ``judge_<preset>`` (B,) float32 0/1 (:data:`JUDGE_PREFIX`):
+the panda pipeline stores the shared shake test's that way beside its lift-test labels, and
+``equigrasp synth --also-judge PRESET`` a second shake-test preset's beside the first.
+
+A shard may hold only some of the failing candidates (:func:`thin_failed`: every candidate that
+passes the judge or any ``judge_*`` verdict, and the first ``keep_failed`` of those that fail
+them all, in synthesis order). Its ``attrs`` then keep the counts of everything judged:
+``candidates`` (how many), ``reasons`` (reason -> how many), ``judge_passed`` (preset -> how many
+passed that ``judge_*`` verdict) and ``keep_failed``; :attr:`Shard.candidates`,
+:meth:`Shard.reason_counts` and :meth:`Shard.judge_counts` read them (a shard without them holds
+every candidate).
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from equigrasp.grasp import Grasp, write_float32
 INDEX_FORMAT = "equigrasp-dataset"
 INDEX_VERSION = 1
 SHAKE_METRICS = ("shake_displacement", "shake_rotation", "shake_passed")
+JUDGE_PREFIX = "judge_"  # metric judge_<preset>: (B,) 0/1 verdict of that shake-test preset
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,29 @@ class Shard:
             counts = {r: self.reason.count(r) for r in set(self.reason)}
         return {r: int(counts[r]) for r in sorted(counts)}
 
+    def judge_verdicts(self) -> dict[str, np.ndarray]:
+        """Preset -> (B,) bool verdicts of the kept grasps, from the ``judge_<preset>`` metrics."""
+        return {name[len(JUDGE_PREFIX):]: np.asarray(value) > 0.5 for name, value in sorted(self.metrics.items())
+                if name.startswith(JUDGE_PREFIX)}
+
+    def judge_counts(self) -> dict[str, int] | None:
+        """Preset -> number of candidates that passed its ``judge_*`` verdict, over every candidate
+        judged; None for a shard thinned before these counts were recorded (its kept rows no
+        longer tell)."""
+        counts = self.attrs.get("judge_passed")
+        if counts is None:
+            if "keep_failed" in self.attrs and self.judge_verdicts():
+                return None
+            counts = {preset: int(v.sum()) for preset, v in self.judge_verdicts().items()}
+        return {preset: int(counts[preset]) for preset in sorted(counts)}
+
+    def passes_any(self) -> np.ndarray:
+        """(B,) bool: passed the judge (``success``) or any ``judge_*`` verdict."""
+        passing = np.asarray(self.success, dtype=bool).copy()
+        for verdict in self.judge_verdicts().values():
+            passing |= verdict
+        return passing
+
 
 def check_keep_failed(value) -> int:
     """``value`` as an int if it is a count >= 0 (how many failing grasps a shard keeps), else a clear error."""
@@ -100,17 +130,23 @@ def check_keep_failed(value) -> int:
 def thin_failed(shard: Shard, keep_failed: int) -> Shard:
     """``shard`` with every passing grasp and only its first ``keep_failed`` failing ones.
 
-    Rows keep their order. Candidates of a synthesis run are drawn independently, so the first
-    failing ones are an unbiased sample of all failing ones, and thinning is consistent: thinning
-    a thinned shard, or one topped up with later rounds, keeps the same rows as thinning the
-    whole run once. ``attrs`` gain ``candidates``, ``reasons`` (the counts before thinning) and
+    A grasp passes if it passed the judge or any stored ``judge_*`` verdict
+    (:meth:`Shard.passes_any`), so a dataset labelled by several judges keeps every positive of
+    each. Rows keep their order. Candidates of a synthesis run are drawn independently, so the
+    first failing ones are an unbiased sample of all failing ones, and thinning is consistent:
+    thinning a thinned shard, or one topped up with later rounds, keeps the same rows as thinning
+    the whole run once. ``attrs`` gain ``candidates``, ``reasons``, ``judge_passed`` (the counts
+    before thinning; ``judge_passed`` only where the shard has ``judge_*`` verdicts) and
     ``keep_failed``: the smaller of ``keep_failed`` and the one the shard already had (what an
     earlier thinning dropped stays dropped)."""
     keep_failed = min(check_keep_failed(keep_failed), int(shard.attrs.get("keep_failed", keep_failed)))
-    failing = np.flatnonzero(~shard.success)
-    keep = np.sort(np.concatenate([np.flatnonzero(shard.success), failing[:keep_failed]]))
+    passing = shard.passes_any()
+    keep = np.sort(np.concatenate([np.flatnonzero(passing), np.flatnonzero(~passing)[:keep_failed]]))
     attrs = shard.attrs | {"candidates": shard.candidates, "reasons": shard.reason_counts(),
                            "keep_failed": keep_failed}
+    counts = shard.judge_counts()
+    if counts:
+        attrs["judge_passed"] = counts
     return Shard(shard.grasp[keep.tolist()], shard.success[keep], tuple(shard.reason[i] for i in keep),
                  {name: value[keep] for name, value in shard.metrics.items()}, attrs)
 
@@ -190,6 +226,9 @@ def shard_summary(shard: Shard) -> dict:
     """The index entry of a shard: counts and mean figures (JSON-ready)."""
     entry = {"grasps": len(shard.grasp), "candidates": shard.candidates, "passed": int(shard.success.sum()),
              "hand": shard.grasp.hand}
+    counts = shard.judge_counts()
+    if counts:
+        entry["judge_passed"] = counts
     for name in ("penetration", "q1"):
         if name in shard.metrics and shard.success.any():
             entry[f"{name}_passed_mean"] = float(np.mean(shard.metrics[name][shard.success]))

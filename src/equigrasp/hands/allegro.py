@@ -11,7 +11,7 @@ from __future__ import annotations
 import mujoco
 
 from equigrasp._assets import asset_path
-from equigrasp.hands.spec import ContactLink, Fingertip, HandSpec
+from equigrasp.hands.spec import ContactLink, Fingertip, GraspableExtent, HandSpec
 from equigrasp.hands.urdf import load_urdf_hand
 
 ROOT = "palm_link"
@@ -52,5 +52,8 @@ SPEC = HandSpec(
     joint_damping=0.1,
     joint_frictionloss=0.01,
     surface_points=2048,
+    # allegro-v1: 40 mm objects pass 6-9 % of candidates, the 110 mm sphere 19 %, the 121 mm-thick
+    # piggybank none; longest extents above the 210 mm of the v1 objects are not measured
+    graspable_extent=GraspableExtent(min_longest=0.04, max_longest=0.30, max_shortest=0.14),
     extra="allegro",
 )

@@ -12,7 +12,7 @@ import mujoco
 
 from equigrasp._assets import asset_path
 from equigrasp.hands.mjcf import load_mjcf_hand
-from equigrasp.hands.spec import ContactLink, Fingertip, HandSpec
+from equigrasp.hands.spec import ContactLink, Fingertip, GraspableExtent, HandSpec
 
 ROOT = "palm"
 _MODEL = "envpool_assets_mujoco_large/mujoco/playground/assets/mujoco_menagerie/leap_hand/right_hand.xml"
@@ -48,5 +48,8 @@ SPEC = HandSpec(
     kp=3.0,  # the menagerie model's position gain
     kv=0.01,
     surface_points=2048,
+    # leap-v1: 40 mm objects pass 4-5 %, the 110 mm sphere 7 %, the 121 mm-thick piggybank none;
+    # the hand is about the Allegro's size, so it gets the Allegro's range
+    graspable_extent=GraspableExtent(min_longest=0.04, max_longest=0.30, max_shortest=0.14),
     extra="leap",
 )

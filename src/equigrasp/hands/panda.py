@@ -14,7 +14,7 @@ import mujoco
 
 from equigrasp._assets import asset_path
 from equigrasp.hands.mjcf import load_mjcf_hand
-from equigrasp.hands.spec import ActuatorGroup, ContactLink, Fingertip, HandSpec
+from equigrasp.hands.spec import ActuatorGroup, ContactLink, Fingertip, GraspableExtent, HandSpec
 
 ROOT = "hand"
 _MODEL = "envpool_assets_mujoco_large/mujoco/playground/assets/mujoco_menagerie/franka_emika_panda/hand.xml"
@@ -43,5 +43,7 @@ SPEC = HandSpec(
     kv=10.0,
     force_limit=100.0,
     surface_points=1024,
+    # the shortest extent must fit the 80 mm opening; any length the object loader accepts
+    graspable_extent=GraspableExtent(min_longest=0.01, max_longest=2.0, max_shortest=0.08),
     extra="panda",
 )

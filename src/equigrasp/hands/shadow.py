@@ -18,7 +18,7 @@ import mujoco
 
 from equigrasp._assets import asset_path
 from equigrasp.hands.mjcf import load_mjcf_hand
-from equigrasp.hands.spec import ContactLink, Fingertip, HandSpec
+from equigrasp.hands.spec import ContactLink, Fingertip, GraspableExtent, HandSpec
 
 ROOT = "robot0:hand mount"
 _MODEL = "envpool_assets/mujoco/robotics/assets/hand/reach.xml"
@@ -58,4 +58,7 @@ SPEC = HandSpec(
     kv=0.1,
     surface_points=2048,
     surface_weights={"robot0:forearm": 0.1},  # 0.28 m^2 of forearm would take most of the budget
+    # shadow-v1: 40 mm objects pass 10-17 % of candidates, 93 mm-thick ones 11-17 %, the 110 mm
+    # sphere and the 121 mm-thick piggybank none (0 of 1024 each)
+    graspable_extent=GraspableExtent(min_longest=0.04, max_longest=0.25, max_shortest=0.12),
 )

@@ -50,6 +50,40 @@ class ActuatorGroup:
 
 
 @dataclass(frozen=True)
+class GraspableExtent:
+    """The object sizes a hand can plausibly hold, on an object's axis-aligned extents (m).
+
+    An object is in range when its longest extent lies in [``min_longest``, ``max_longest``]
+    and its shortest extent is at most ``max_shortest`` (some direction the hand can close
+    across). Dataset builds (``equigrasp synth``) keep only objects in range.
+    """
+
+    min_longest: float
+    max_longest: float
+    max_shortest: float
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_longest <= self.max_longest or not 0 < self.max_shortest:
+            raise ValueError(f"GraspableExtent needs 0 < min_longest <= max_longest and max_shortest > 0, got {self}")
+
+    def why_not(self, extents) -> str | None:
+        """None when ``extents`` (3,) (m) are in range, else the rule broken and the value, e.g.
+        ``"longest extent < 40 mm (32 mm)"``."""
+        longest, shortest = float(max(extents)), float(min(extents))
+        if longest < self.min_longest - 1e-9:
+            return _broken("longest extent <", self.min_longest, longest)
+        if longest > self.max_longest + 1e-9:
+            return _broken("longest extent >", self.max_longest, longest)
+        if shortest > self.max_shortest + 1e-9:
+            return _broken("shortest extent >", self.max_shortest, shortest)
+        return None
+
+
+def _broken(rule: str, limit: float, value: float) -> str:
+    return f"{rule} {1000 * limit:.0f} mm ({1000 * value:.0f} mm)"
+
+
+@dataclass(frozen=True)
 class HandSpec:
     """Declaration of one hand.
 
@@ -75,6 +109,8 @@ class HandSpec:
         surface_points: total number of surface points, split over links by visual area.
         surface_weights: link name -> factor on its visual area in that split (default 1), e.g.
             to spend few points on a forearm that grasps rarely touch.
+        graspable_extent: the object sizes the hand can plausibly hold (None: any), used by
+            dataset builds to choose objects and scaled instances.
         extra: pip extra that installs the assets (None: default install).
     """
 
@@ -95,4 +131,5 @@ class HandSpec:
     joint_frictionloss: float | None = None
     surface_points: int = 2048
     surface_weights: dict[str, float] = field(default_factory=dict)
+    graspable_extent: GraspableExtent | None = None
     extra: str | None = None

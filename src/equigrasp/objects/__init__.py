@@ -15,9 +15,12 @@ from equigrasp.objects.sets import (
     ObjectSet,
     get_object_set,
     load_object,
+    object_extents,
     object_set,
     object_set_names,
     object_sizes,
+    scaled_object_id,
+    split_scale,
 )
 
 __all__ = [
@@ -31,8 +34,11 @@ __all__ = [
     "cache_dir",
     "get_object_set",
     "load_object",
+    "object_extents",
     "object_set",
     "object_set_names",
     "object_sizes",
     "render_depth",
+    "scaled_object_id",
+    "split_scale",
 ]

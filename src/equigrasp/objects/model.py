@@ -147,6 +147,21 @@ class ObjectModel:
             parts = [p.copy().apply_translation(-self.centroid) for p in self._shipped_parts]
         return ObjectModel(f"{self._name}:centred", moved, shipped_parts=parts)
 
+    def scaled(self, factor: float, *, name: str | None = None) -> ObjectModel:
+        """A new object scaled by ``factor`` about the object frame origin: ``p_scaled = factor * p``.
+
+        Its convex parts are this object's :meth:`convex_parts` (shipped, the mesh itself, or
+        CoACD from the disk cache) scaled the same way, given to it as shipped parts: no new
+        decomposition runs, and the judge collides the scaled object with the scaled geometry of
+        the base. The new name is ``name`` (default ``f"{self.name}@{factor:.2f}"``).
+        """
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not np.isfinite(factor) or factor <= 0:
+            raise InvalidInputError(f"scale factor must be a finite number > 0, got {factor!r}")
+        mesh = self._mesh.copy()
+        mesh.apply_scale(float(factor))
+        parts = [p.copy().apply_scale(float(factor)) for p in self.convex_parts()]
+        return ObjectModel(name if name is not None else f"{self._name}@{factor:.2f}", mesh, shipped_parts=parts)
+
     # ---------------------------------------------------------------- sampling
 
     def sample_surface(

@@ -14,7 +14,10 @@ exactly what the shard stores), shake-tests every candidate with the shared judg
   computes it), ``closing_displacement``; and (B, 6), in ``DIRECTIONS`` order,
   ``shake_displacement`` (m), ``shake_rotation`` (rad), ``shake_passed`` (0/1);
 * the grasps' ``contacts`` and ``normals``: the chosen contact candidates projected onto the
-  object, with the outward surface normal there.
+  object, with the outward surface normal there;
+* with ``also_judge``: ``judge_<preset>`` (B,) 0/1, the verdict of each further shake-test
+  preset on the same stored grasps, its pass count in ``attrs["judge_passed"]`` and its time in
+  ``attrs["also_judge_seconds"]``.
 
 The seed of an object's run is derived from ``seed`` and the object id (stable across runs and
 machines), so shards do not depend on which worker ran them or in what order.
@@ -26,12 +29,13 @@ import json
 import time
 import zlib
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import asdict
 
 import numpy as np
 import torch
 
-from equigrasp.data.shards import Shard, check_keep_failed, thin_failed
+from equigrasp.data.shards import JUDGE_PREFIX, Shard, check_keep_failed, thin_failed
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.data.synthesis.energy import (
     TERM_NAMES,
@@ -55,8 +59,8 @@ def object_seed(seed: int, object_id: str) -> int:
 
 def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | None = None, *,
                     seed: int = 0, judge: str = "default", target_passed: int | None = None,
-                    max_rounds: int = 1, keep_failed: int | None = None, obj=None, hand=None,
-                    previous: Shard | None = None) -> Shard:
+                    max_rounds: int = 1, keep_failed: int | None = None, also_judge: Sequence[str] = (),
+                    obj=None, hand=None, previous: Shard | None = None) -> Shard:
     """Synthesise rounds of ``config.batch_size`` grasps of ``hand_name`` on ``object_id`` and
     judge them all, until ``target_passed`` grasps have passed or ``max_rounds`` rounds are done.
 
@@ -65,7 +69,8 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
             record for ``obj``).
         config: synthesis weights and schedule (None: :class:`SynthesisConfig` defaults).
         seed: base seed (see :func:`object_seed`; round r uses ``object_seed(seed, id) + r``).
-        judge: shake-test preset (``docs/evaluation.md``).
+        judge: shake-test preset (``docs/evaluation.md``): ``labels/success``.
+        also_judge: further presets; each stores its verdict as metric ``judge_<preset>``.
         target_passed: stop once this many candidates passed (None: run ``max_rounds``).
         max_rounds: at most this many rounds.
         keep_failed: keep every passing candidate but only the first this many failing ones
@@ -82,12 +87,14 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1 or None, got {max_rounds}, "
                                 f"{target_passed}")
     keep_failed = None if keep_failed is None else check_keep_failed(keep_failed)
+    also_judge = check_also_judge(judge, also_judge)
     hand = get_hand(hand_name) if hand is None else hand
     obj = load_object(object_id) if obj is None else obj
     base = object_seed(seed, object_id)
     generator = torch.Generator().manual_seed(base)
     problem = SynthesisProblem.build(hand, obj, config, generator)
-    rounds: list[Shard] = [] if previous is None else [_check_previous(previous, object_id, base, config, judge)]
+    rounds: list[Shard] = [] if previous is None else [_check_previous(previous, object_id, base, config, judge,
+                                                                        also_judge)]
     kept_before = None if previous is None else previous.attrs.get("keep_failed")
     if kept_before is not None:  # a thinned shard stays thinned; what it dropped cannot come back
         if keep_failed is not None and keep_failed > kept_before:
@@ -98,34 +105,66 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
     while done < max_rounds and not (target_passed is not None and
                                      sum(int(r.success.sum()) for r in rounds) >= target_passed):
         generator = torch.Generator().manual_seed(base + done)
-        rounds.append(_round(hand_name, hand, obj, object_id, problem, generator, judge))
+        rounds.append(_round(hand_name, hand, obj, object_id, problem, generator, judge, also_judge))
         done += 1
     attrs = {"method": "dexgraspnet-annealing", "hand": hand_name, "seed": int(seed), "object_seed": base,
              "judge": judge, "synthesis": asdict(config), "rounds": done,
              "target_passed": target_passed, "max_rounds": int(max_rounds)}
+    if also_judge:
+        attrs["also_judge"] = list(also_judge)
     for key in ("synth_seconds", "judge_seconds", "seconds"):
         attrs[key] = sum(r.attrs[key] for r in rounds)
     attrs["candidates"] = sum(r.candidates for r in rounds)  # all judged, also those a thinned shard dropped
     attrs["reasons"] = dict(sum((Counter(r.reason_counts()) for r in rounds), Counter()))
+    if also_judge:
+        attrs["judge_passed"] = {p: sum(r.judge_counts()[p] for r in rounds) for p in also_judge}
+        attrs["also_judge_seconds"] = {p: sum(r.attrs["also_judge_seconds"][p] for r in rounds) for p in also_judge}
     metrics = {name: np.concatenate([r.metrics[name] for r in rounds]) for name in rounds[0].metrics}
     shard = Shard(Grasp.cat([r.grasp for r in rounds]), np.concatenate([r.success for r in rounds]),
                   tuple(x for r in rounds for x in r.reason), metrics, attrs)
     return shard if keep_failed is None else thin_failed(shard, keep_failed)
 
 
-def _check_previous(previous: Shard, object_id: str, base: int, config: SynthesisConfig, judge: str) -> Shard:
-    """``previous`` must come from the same object, seed, config and judge (else its rounds differ)."""
+def check_also_judge(judge: str, also_judge: Sequence[str]) -> tuple[str, ...]:
+    """``also_judge`` as a tuple of known presets, each once and none equal to ``judge``."""
+    if isinstance(also_judge, str):
+        raise InvalidInputError(f"also_judge must be a list of presets, got the string {also_judge!r}")
+    presets = tuple(also_judge)
+    for preset in presets:
+        get_preset(preset)  # unknown names fail here, listing the presets
+    if judge in presets or len(set(presets)) != len(presets):
+        raise InvalidInputError(f"also_judge={list(presets)} must name each preset once and not the judge "
+                                f"{judge!r} itself (its verdict is labels/success)")
+    return presets
+
+
+def judge_metrics(grasp: Grasp, obj, presets: Sequence[str], *, hand) -> tuple[dict[str, np.ndarray], dict]:
+    """Verdicts of further shake-test presets: metrics ``judge_<preset>`` (B,) float32 0/1 and the
+    seconds each preset took (scene building included)."""
+    metrics, seconds = {}, {}
+    for preset in presets:
+        start = time.perf_counter()
+        verdicts = judge_grasps(grasp, obj, preset, hand=hand, backend="serial")
+        seconds[preset] = time.perf_counter() - start
+        metrics[f"{JUDGE_PREFIX}{preset}"] = np.array([v.success for v in verdicts], dtype=np.float32)
+    return metrics, seconds
+
+
+def _check_previous(previous: Shard, object_id: str, base: int, config: SynthesisConfig, judge: str,
+                    also_judge: tuple[str, ...]) -> Shard:
+    """``previous`` must come from the same object, seed, config and judges (else its rounds differ)."""
     attrs = previous.attrs
     same = (attrs.get("object_seed") == base and attrs.get("synthesis") == json.loads(json.dumps(asdict(config)))
-            and attrs.get("judge") == judge and previous.grasp.object_id == object_id)
+            and attrs.get("judge") == judge and previous.grasp.object_id == object_id
+            and tuple(attrs.get("also_judge", ())) == also_judge)
     if not same or not isinstance(attrs.get("rounds"), int):
         raise InvalidInputError(f"the earlier shard of {object_id} was made with other options (seed, synthesis "
-                                "config or judge); it cannot be extended, build it again")
+                                "config or judges); it cannot be extended, build it again")
     return previous
 
 
 def _round(hand_name: str, hand, obj, object_id: str, problem: SynthesisProblem, generator: torch.Generator,
-           judge: str) -> Shard:
+           judge: str, also_judge: tuple[str, ...] = ()) -> Shard:
     """One batch: synthesise, clip joints, round to float32, judge, measure."""
     config = problem.config
     start = time.perf_counter()
@@ -155,7 +194,11 @@ def _round(hand_name: str, hand, obj, object_id: str, problem: SynthesisProblem,
         "shake_rotation": np.stack([v.rotations for v in verdicts]),
         "shake_passed": np.stack([v.passed for v in verdicts]).astype(np.float32),
     }
+    extra, extra_seconds = judge_metrics(grasp, obj, also_judge, hand=hand)
+    metrics |= extra
     attrs = {"synth_seconds": synth_seconds, "judge_seconds": judge_seconds,
-             "seconds": synth_seconds + judge_seconds}
+             "seconds": synth_seconds + judge_seconds + sum(extra_seconds.values())}
+    if also_judge:
+        attrs["also_judge_seconds"] = extra_seconds
     return Shard(grasp, np.array([v.success for v in verdicts]), tuple(v.reason for v in verdicts),
                  metrics, attrs)

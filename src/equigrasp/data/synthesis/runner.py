@@ -14,7 +14,16 @@ hand) and writes its shard atomically itself, so:
   rerun deletes their half-written temporary files);
 * the parent rebuilds ``index.json`` from the shards after every finished object;
 * ``splits.json`` (object-level train / val / test, :func:`~equigrasp.data.dataset.make_splits`)
-  is written once, from the whole object list, before the first object is made.
+  is written once, from the whole object list, before the first object is made;
+* ``scales`` adds every selected object at each scale (ids ``<base>@<scale>``); the hand's
+  graspable range drops the instances it cannot hold, base objects included, and the index
+  records which and why (:func:`~equigrasp.data.synthesis.selection.build_objects`);
+* with scales or ``splits_from``, the splits are made over base objects
+  (:func:`~equigrasp.data.splits.grouped_splits`: all scales of one object share a split, and
+  ``splits_from``'s objects keep their split there), ``subsets.json`` holds nested training
+  subsets, and objects are made test first, then val, then train in subset order;
+* ``also_judge`` judges every candidate with further shake-test presets too (metrics
+  ``judge_<preset>``; thinning keeps every candidate that passes any judge).
 
 Backends: a local process pool (``spawn``ed workers, one torch thread each) by default, Ray
 tasks when ``ray_address`` is given (``"local"`` runs Ray in this machine, the tests use it).
@@ -39,48 +48,19 @@ from equigrasp.data.shards import (
     load_index,
     read_shard,
     shard_path,
-    shard_stem,
     thin_failed,
     write_index,
     write_shard,
 )
 from equigrasp.data.synthesis.config import SynthesisConfig
-from equigrasp.errors import EquigraspError, InvalidInputError, UnknownNameError
+from equigrasp.data.synthesis.selection import build_objects, select_objects  # noqa: F401 (select_objects: re-exported)
+from equigrasp.errors import EquigraspError, InvalidInputError
 from equigrasp.eval.progress import Progress
-from equigrasp.objects.sets import OBJECT_SETS, object_set
-
-
-def select_objects(spec: str | Sequence[str]) -> list[str]:
-    """Object ids from a spec: comma-separated items, each a set name (``household``: all of it),
-    ``SET:N`` (N of the set, evenly spaced through its sorted keys, so the choice is stable) or
-    an object id. Duplicates are dropped, order kept."""
-    items = spec.split(",") if isinstance(spec, str) else list(spec)
-    out: list[str] = []
-    for item in (i.strip() for i in items):
-        if not item:
-            continue
-        name, _, count = item.partition(":")
-        if name in OBJECT_SETS:
-            ids = sorted(object_set(name))
-            if count:
-                if not count.isdigit() or int(count) < 1:
-                    raise InvalidInputError(f"object spec {item!r}: after ':' give a count >= 1, e.g. {name}:20")
-                n = min(int(count), len(ids))
-                ids = [ids[(k * len(ids)) // n] for k in range(n)]
-            out += ids
-        elif "/" in item:
-            out.append(item)
-        else:
-            raise InvalidInputError(f"object spec {item!r} is neither a set ({', '.join(OBJECT_SETS)}), "
-                                    "SET:N, nor an object id like primitives/sphere_r040")
-    if not out:
-        raise InvalidInputError(f"object spec {spec!r} selects no objects")
-    return list(dict.fromkeys(out))
 
 
 def synthesise_object(hand_name: str, object_id: str, out: str, config: SynthesisConfig | None,
                       seed: int, judge: str, target_passed: int | None = None, max_rounds: int = 1,
-                      keep_failed: int | None = None, extend: bool = False) -> dict:
+                      keep_failed: int | None = None, also_judge: Sequence[str] = (), extend: bool = False) -> dict:
     """One task: make the object's shard (``extend``: top up the one in ``out``) and write it;
     returns its index entry."""
     import torch
@@ -97,6 +77,8 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
             shard = panda_shard(object_id, DATASET_CONFIG, seed=seed, judge_preset=judge, workers=1)
         except NoCandidatesError as exc:  # e.g. wider than the gripper everywhere: recorded, not retried
             shard = empty_shard(hand_name, object_id, str(exc))
+        if also_judge and len(shard.grasp):
+            shard = _judged_also(shard, also_judge)
         if keep_failed is not None:
             shard = thin_failed(shard, keep_failed)
     else:
@@ -105,11 +87,23 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
         previous = read_shard(shard_path(out, object_id)) if extend else None
         shard = dexterous_shard(hand_name, object_id, config or SynthesisConfig(), seed=seed, judge=judge,
                                 target_passed=target_passed, max_rounds=max_rounds, keep_failed=keep_failed,
-                                previous=previous)
+                                also_judge=also_judge, previous=previous)
     write_shard(shard_path(out, object_id), shard)
     return {"object_id": object_id, "grasps": len(shard.grasp), "candidates": shard.candidates,
-            "passed": int(shard.success.sum()),
+            "passed": int(shard.success.sum()), "judge_passed": shard.judge_counts() or {},
             "seconds": shard.attrs.get("seconds", float("nan"))}
+
+
+def _judged_also(shard, also_judge: Sequence[str]):
+    """A panda shard with the verdicts of the further presets added (``judge_<preset>``)."""
+    from equigrasp.data.shards import Shard
+    from equigrasp.data.synthesis.pipeline import judge_metrics
+    from equigrasp.hands import get_hand
+
+    metrics, seconds = judge_metrics(shard.grasp, shard.object_id, also_judge, hand=get_hand(shard.grasp.hand))
+    attrs = shard.attrs | {"also_judge": list(also_judge), "also_judge_seconds": seconds,
+                           "seconds": shard.attrs.get("seconds", 0.0) + sum(seconds.values())}
+    return Shard(shard.grasp, shard.success, shard.reason, shard.metrics | metrics, attrs)
 
 
 def empty_shard(hand_name: str, object_id: str, reason: str):
@@ -127,7 +121,8 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
 
 
 # What a resumed run must share with the shards already in its folder; the limits may only grow.
-_BUILD_KEYS = ("hand", "seed", "judge", "synthesis")
+_BUILD_KEYS = ("hand", "seed", "judge", "synthesis", "splits_from")
+_BUILD_DEFAULTS = {"also_judge": []}  # compared also with an index written before the key existed
 _LIMIT_KEYS = ("target_passed", "max_rounds")
 _SHRINK_KEYS = ("keep_failed",)  # may only shrink: what a thinned shard dropped cannot come back
 
@@ -135,6 +130,8 @@ _SHRINK_KEYS = ("keep_failed",)  # may only shrink: what a thinned shard dropped
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
                   target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
+                  scales: Sequence[float] = (), also_judge: Sequence[str] = (),
+                  splits_from: str | os.PathLike | None = None,
                   workers: int | None = None, ray_address: str | None = None,
                   info: dict | None = None, stream=None) -> dict:
     """Make the shards of every selected object not yet in ``out``; returns the index.
@@ -143,7 +140,15 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         hand_name: registered hand; objects: a spec for :func:`select_objects`.
         out: the dataset folder (created). One run at a time per folder (a lock file says so).
         config: dexterous synthesis config (ignored for ``panda``).
-        seed: base seed; judge: shake-test preset.
+        seed: base seed; judge: shake-test preset (``labels/success``).
+        scales: also build every selected object at these scales. Objects and instances outside
+            the hand's graspable range are left out either way (:func:`build_objects`; index
+            ``info["out_of_range"]`` says which and why).
+        also_judge: further shake-test presets; each candidate's verdict is metric
+            ``judge_<preset>`` and thinning keeps every candidate that passes any judge.
+        splits_from: a dataset folder whose base objects keep their split here (test stays
+            test); with it or with scales the splits are made over base objects
+            (:func:`~equigrasp.data.splits.grouped_splits`) and ``subsets.json`` is written.
         target_passed, max_rounds: dexterous hands synthesise rounds of ``config.batch_size``
             per object until ``target_passed`` passed or ``max_rounds`` rounds ran.
         keep_failed: keep every passing candidate and only the first this many failing ones per
@@ -157,23 +162,27 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     retries exactly the failed objects). Raises InvalidInputError before any work if the
     options are invalid, or if ``out`` holds shards built with other options.
     """
+    from equigrasp.data.synthesis.pipeline import check_also_judge
     from equigrasp.hands import get_hand
     from equigrasp.sim import get_preset
 
     get_hand(hand_name)  # unknown names fail here, before any worker starts
     get_preset(judge)
+    also_judge = list(check_also_judge(judge, also_judge))
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1, got {max_rounds}, {target_passed}")
     if keep_failed is not None:
         keep_failed = check_keep_failed(keep_failed)
     if workers is not None and int(workers) < 1:
         raise InvalidInputError(f"workers must be >= 1, got {workers}")
-    ids = select_objects(objects)
-    _check_ids(ids)
+    ids, scales, out_of_range = build_objects(hand_name, objects, scales)
+    earlier = _earlier_splits(splits_from) if splits_from is not None else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge,
+    meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge, "also_judge": also_judge,
+            "scales": scales, "splits_from": None if splits_from is None else str(splits_from),
             "target_passed": target_passed, "max_rounds": max_rounds, "keep_failed": keep_failed,
+            "out_of_range": out_of_range,
             "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
     stream = sys.stderr if stream is None else stream
     with _folder_lock(out):
@@ -182,16 +191,22 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         meta = _with_history(out, meta, done)
         for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
             stale.unlink(missing_ok=True)
-        _write_splits(out, ids, seed)
+        grouping = earlier if earlier is not None else ({} if scales else None)  # None: v1's make_splits
+        _write_splits(out, ids, seed, earlier=grouping, earlier_from=meta["splits_from"])
+        ids = _in_build_order(out, ids)
         short = [] if hand_name == "panda" else [i for i in ids if i in done and
                                                  _below_limits(done[i], target_passed, max_rounds)]
         todo = [(i, False) for i in ids if i not in done] + [(i, True) for i in short]
         write_index(out, meta)  # records keep_failed before any shard is thinned (a kill in between stays refusable)
         thinned = _thin_finished(done, set(short), keep_failed)
+        if out_of_range["count"]:
+            print(f"synth {hand_name}: {out_of_range['count']} of {out_of_range['count'] + len(ids)} objects left out, "
+                  "outside the hand's graspable range: "
+                  + ", ".join(f"{n} {why}" for why, n in out_of_range["reasons"].items()), file=stream)
         print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
               f"{len(todo) - len(short)} to make, {len(short)} to top up"
               + (f", {thinned} thinned to {keep_failed} failing grasps" if thinned else "") + f" -> {out}", file=stream)
-        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed)
+        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed, also_judge)
         progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
         failed: dict[str, str] = {}
         if ray_address is not None:
@@ -209,20 +224,14 @@ class SynthesisFailed(EquigraspError):
     """Some objects of a run failed (the others were written); the message names them."""
 
 
-def _check_ids(ids: list[str]) -> None:
-    """Built-in ids must exist; two ids must not share a shard file name."""
-    for object_id in ids:
-        set_name, _, key = object_id.partition("/")
-        if set_name in OBJECT_SETS and key not in OBJECT_SETS[set_name].keys:
-            raise UnknownNameError(f"no object {object_id!r} in set {set_name!r}; "
-                                   f"see `equigrasp objects --set {set_name}`")
-        if set_name not in OBJECT_SETS:
-            raise UnknownNameError(f"object {object_id!r}: unknown set {set_name!r}; sets: {', '.join(OBJECT_SETS)}")
-    stems: dict[str, str] = {}
-    for object_id in ids:
-        other = stems.setdefault(shard_stem(object_id).lower(), object_id)
-        if other != object_id:
-            raise InvalidInputError(f"objects {other!r} and {object_id!r} would share one shard file")
+def _earlier_splits(root: str | os.PathLike) -> dict[str, list[str]]:
+    """The splits of an earlier dataset folder (``splits_from``), read before any work."""
+    from equigrasp.data.dataset import load_splits
+
+    if not (Path(root) / "splits.json").is_file():
+        raise InvalidInputError(f"--splits-from {root}: no splits.json there; give a dataset folder "
+                                "made by `equigrasp synth` (e.g. datasets/shadow-v1)")
+    return load_splits(root)
 
 
 def _check_resume(out: Path, meta: dict, done: dict) -> None:
@@ -230,11 +239,12 @@ def _check_resume(out: Path, meta: dict, done: dict) -> None:
         return
     old = load_index(out).get("info", {})
     changed = [k for k in _BUILD_KEYS if k in old and old[k] != meta[k]]
+    changed += [k for k, default in _BUILD_DEFAULTS.items() if old.get(k, default) != meta[k]]
     changed += [k for k in _LIMIT_KEYS if k in old and _limit(old[k]) > _limit(meta[k])]
     changed += [k for k in _SHRINK_KEYS if k in old and _limit(old[k]) < _limit(meta[k])]
     if changed:
-        raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: "
-                                f"{', '.join(f'{k}={old[k]!r}' for k in changed if k != 'synthesis')}); "
+        was = ", ".join(f"{k}={old.get(k, _BUILD_DEFAULTS.get(k))!r}" for k in changed if k != "synthesis")
+        raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: {was}); "
                                 "rerun with the same options, or choose a new --out")
 
 
@@ -245,7 +255,8 @@ def _with_history(out: Path, meta: dict, done: dict) -> dict:
     history = list(old.get("commands") or ([old["command"]] if old.get("command") else []))
     command = meta.get("command") or (  # a call from Python: what it did, so the recipe has no gap
         f"run_synthesis({meta['hand']!r}, {','.join(meta['objects'])!r}, seed={meta['seed']}, judge={meta['judge']!r}, "
-        f"target_passed={meta['target_passed']}, max_rounds={meta['max_rounds']}, keep_failed={meta['keep_failed']})")
+        f"target_passed={meta['target_passed']}, max_rounds={meta['max_rounds']}, keep_failed={meta['keep_failed']}"
+        + "".join(f", {k}={meta[k]!r}" for k in ("also_judge", "splits_from") if meta[k]) + ")")
     if history[-1:] != [command]:
         history.append(command)
     objects = list(dict.fromkeys(list(old.get("objects", [])) + list(meta["objects"])))
@@ -276,18 +287,42 @@ def _below_limits(path: Path, target_passed: int | None, max_rounds: int) -> boo
     return int(shard.attrs.get("rounds", max_rounds)) < max_rounds and int(shard.success.sum()) < _limit(target_passed)
 
 
-def _write_splits(out: Path, ids: list[str], seed: int) -> None:
-    """Object-level splits, fixed before the first object is made; a later run must not add objects."""
+def _write_splits(out: Path, ids: list[str], seed: int, *, earlier: dict[str, list[str]] | None = None,
+                  earlier_from: str | None = None) -> None:
+    """Object-level splits, fixed before the first object is made; a later run must not add objects.
+
+    ``earlier`` None: the v1 rule, :func:`~equigrasp.data.dataset.make_splits` over the ids. Else
+    (an earlier dataset's splits, maybe empty): splits over base objects that keep the earlier
+    dataset's, and ``subsets.json`` with that dataset's training objects first."""
+    from equigrasp.data import splits as grouped
     from equigrasp.data.dataset import load_splits, make_splits, save_splits
 
     if not (out / "splits.json").exists():
-        save_splits(out, make_splits(ids, seed=seed))
+        if earlier is None:
+            save_splits(out, make_splits(ids, seed=seed))
+            return
+        splits = grouped.grouped_splits(ids, seed=seed, pinned=grouped.pinned_splits(earlier))
+        order, subsets = grouped.nested_subsets(splits["train"], seed=seed, first=earlier.get("train", ()))
+        grouped.save_subsets(out, order, subsets, seed=seed, pinned_from=earlier_from)  # before splits.json:
+        save_splits(out, splits)  # a folder with splits.json has its subsets.json too
         return
     known = {i for split in load_splits(out).values() for i in split}
     extra = sorted(set(ids) - known)
     if extra:
         raise InvalidInputError(f"{out}/splits.json does not hold {len(extra)} of the requested objects "
                                 f"({', '.join(extra[:3])}...); build new objects into a new --out")
+
+
+def _in_build_order(out: Path, ids: list[str]) -> list[str]:
+    """``ids`` in :func:`~equigrasp.data.splits.build_order` where the folder has ``subsets.json``
+    (test, val, then train by subset), else as given."""
+    from equigrasp.data import splits as grouped
+    from equigrasp.data.dataset import load_splits
+
+    if not (out / "subsets.json").is_file():
+        return ids
+    rank = {i: k for k, i in enumerate(grouped.build_order(load_splits(out), grouped.load_subset_order(out)))}
+    return sorted(ids, key=lambda i: rank.get(i, len(rank)))
 
 
 @contextlib.contextmanager
@@ -319,7 +354,8 @@ def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
                                 f"see it: {out} must be on a filesystem shared by every Ray node")
     write_index(out)
     progress()
-    print(f"  {entry['object_id']}: {entry['passed']}/{entry['candidates']} passed ({entry['seconds']:.0f} s); "
+    also = "".join(f", {preset} {n}" for preset, n in entry.get("judge_passed", {}).items())
+    print(f"  {entry['object_id']}: {entry['passed']}/{entry['candidates']} passed{also} ({entry['seconds']:.0f} s); "
           f"{progress.line()}", file=stream, flush=True)
 
 
