@@ -5,8 +5,8 @@
 The object is a built-in id, a mesh, a point cloud or a depth image with its intrinsics
 (:mod:`equigrasp.objects.inputs`); the model sees an oriented cloud of ``--points`` points
 (default: the model's ``num_points``) and the grasps come back in the input's frame, scored and
-best first. ``--refine K`` runs K
-synthesis steps on the sampled grasps against that cloud (:mod:`equigrasp.methods.refine`).
+best first. ``--refine K`` polishes the sampled grasps with K steps of the synthesis energy
+against that cloud (:mod:`equigrasp.methods.refine`: small steps that never make a grasp worse).
 ``--judge`` then runs the shake test (meshes only) and writes its report beside the file.
 """
 
@@ -137,7 +137,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="grasps.h5", help="grasp file to write (grasps.h5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cloud and the sampler (0)")
     p.add_argument("--points", type=int, default=None, help="cloud points (default: the model's)")
-    p.add_argument("--refine", type=int, default=0, help="synthesis steps on the grasps against the cloud (0)")
+    p.add_argument("--refine", type=int, default=0, help="polish steps of the synthesis energy on the grasps against the cloud (0; 100 is plenty)")
     p.add_argument("--judge", action="store_true", help="run the shake test and write its report")
     p.add_argument("--preset", default="default", help="shake-test preset for --judge: default, dexgraspbench")
     p.add_argument("--json", action="store_true", help="machine-readable summary")
