@@ -46,3 +46,24 @@ def test_atomic_write_refuses_read_modes(tmp_path):
     with pytest.raises(ValueError, match="for writing"):
         with atomic_write(tmp_path / "x", "rb"):
             pass
+
+
+def test_read_document_gives_clear_errors(tmp_path):
+    from equigrasp._io import read_document
+    from equigrasp.errors import InvalidInputError
+
+    path = tmp_path / "doc.json"
+    kwargs = dict(kind="test document", missing="make one first", fix="; rewrite it")
+    with pytest.raises(InvalidInputError, match="not found: make one first"):
+        read_document(path, "eg-test", 2, **kwargs)
+    path.write_text("{not json")
+    with pytest.raises(InvalidInputError, match=r"not valid JSON .*; rewrite it"):
+        read_document(path, "eg-test", 2, **kwargs)
+    path.write_text('{"format": "other", "version": 1}')
+    with pytest.raises(InvalidInputError, match=r"not an equigrasp test document \(format 'eg-test'\); rewrite it"):
+        read_document(path, "eg-test", 2, **kwargs)
+    path.write_text('{"format": "eg-test", "version": 3}')
+    with pytest.raises(InvalidInputError, match="test document version 3 is newer than this equigrasp reads"):
+        read_document(path, "eg-test", 2, **kwargs)
+    path.write_text('{"format": "eg-test", "version": 2, "x": [1]}')
+    assert read_document(path, "eg-test", 2, **kwargs) == {"format": "eg-test", "version": 2, "x": [1]}

@@ -1,8 +1,9 @@
-"""Atomic file writes: readers see the old file or the whole new one, never a torn one."""
+"""Atomic file writes (readers see the old file or the whole new one, never a torn one), and reading versioned JSON documents."""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -48,3 +49,26 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     with atomic_path(path) as tmp, open(tmp, mode) as f:
         yield f
         f.flush()
+
+
+def read_document(path: str | os.PathLike, fmt: str, version: int, *, kind: str, missing: str,
+                  fix: str = "") -> dict:
+    """A versioned equigrasp JSON document ``{"format": fmt, "version": v <= version, ...}``, or
+    a clear :class:`~equigrasp.errors.InvalidInputError`.
+
+    ``kind``: what it is, for the messages ("dataset index");
+    ``missing``: what to do when the file is not there; ``fix``: appended to the unreadable and
+    foreign-file messages (e.g. "; rewrite it with save_splits")."""
+    from equigrasp.errors import InvalidInputError, require
+
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidInputError(f"{path} not found: {missing}")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(f"{path} is not valid JSON ({exc}){fix}") from None
+    require(isinstance(doc, dict) and doc.get("format") == fmt, f"{path} is not an equigrasp {kind} (format {fmt!r}){fix}")
+    require(int(doc.get("version", 0)) <= version,
+            f"{path}: {kind} version {doc.get('version')} is newer than this equigrasp reads; upgrade")
+    return doc

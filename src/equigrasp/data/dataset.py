@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from equigrasp._io import atomic_write
+from equigrasp._io import atomic_write, read_document
 from equigrasp.data.augment import (
     Augmentation,
     item_generator,
@@ -100,20 +100,13 @@ def save_splits(root: str | os.PathLike, splits: dict[str, Sequence[str]]) -> Pa
 
 def load_splits(root: str | os.PathLike) -> dict[str, list[str]]:
     """Read ``root/splits.json`` written by :func:`save_splits` (name -> object ids)."""
-    path = Path(root) / "splits.json"
-    if not path.is_file():
-        raise InvalidInputError(
-            f"{path} not found: this dataset has no object splits yet; make them with "
-            f"save_splits({str(root)!r}, make_splits(load_index({str(root)!r})['objects'])) "
-            "(equigrasp.data.dataset), or pass split=None to use every object")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(f"{path} is not valid JSON ({exc}); rewrite it with save_splits") from None
-    require(isinstance(doc, dict) and doc.get("format") == SPLITS_FORMAT and isinstance(doc.get("splits"), dict),
-            f"{path} is not an equigrasp splits file (format {SPLITS_FORMAT!r}); rewrite it with save_splits")
-    require(int(doc.get("version", 0)) <= SPLITS_VERSION,
-            f"{path}: splits version {doc.get('version')} is newer than this equigrasp reads; upgrade")
+    fix = "; rewrite it with save_splits"
+    doc = read_document(Path(root) / "splits.json", SPLITS_FORMAT, SPLITS_VERSION, kind="splits file", fix=fix,
+                        missing=f"this dataset has no object splits yet; make them with "
+                                f"save_splits({str(root)!r}, make_splits(load_index({str(root)!r})['objects'])) "
+                                "(equigrasp.data.dataset), or pass split=None to use every object")
+    require(isinstance(doc.get("splits"), dict),
+            f"{Path(root) / 'splits.json'} is not an equigrasp splits file (format {SPLITS_FORMAT!r}){fix}")
     return {str(name): [str(i) for i in ids] for name, ids in doc["splits"].items()}
 
 

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from equigrasp._io import atomic_path, atomic_write
+from equigrasp._io import atomic_path, atomic_write, read_document
 from equigrasp.errors import InvalidInputError, require
 from equigrasp.grasp import Grasp, write_float32
 
@@ -257,16 +257,6 @@ def write_index(root: str | os.PathLike, info: dict | None = None) -> dict:
 
 def load_index(root: str | os.PathLike) -> dict:
     """Read ``root/index.json`` (clear errors for a missing or foreign file)."""
-    path = Path(root) / "index.json"
-    if not path.is_file():
-        raise InvalidInputError(f"{path} not found: {root} is not an equigrasp dataset folder "
-                                "(build one with `equigrasp synth` or `equigrasp import`)")
-    try:
-        index = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(f"{path} is not valid JSON ({exc})") from None
-    require(isinstance(index, dict) and index.get("format") == INDEX_FORMAT,
-            f"{path} is not an equigrasp dataset index (format {INDEX_FORMAT!r})")
-    require(int(index.get("version", 0)) <= INDEX_VERSION,
-            f"{path}: index version {index.get('version')} is newer than this equigrasp reads; upgrade")
-    return index
+    return read_document(Path(root) / "index.json", INDEX_FORMAT, INDEX_VERSION, kind="dataset index",
+                         missing=f"{root} is not an equigrasp dataset folder "
+                                 "(build one with `equigrasp synth` or `equigrasp import`)")

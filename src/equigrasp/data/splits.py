@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from equigrasp._io import atomic_write
+from equigrasp._io import atomic_write, read_document
 from equigrasp.errors import InvalidInputError, require
 from equigrasp.objects.sets import split_scale
 
@@ -149,17 +149,10 @@ def load_subset_order(root: str | os.PathLike) -> list[str]:
 
 def _read_subsets(root: str | os.PathLike) -> dict:
     path = Path(root) / "subsets.json"
-    if not path.is_file():
-        raise InvalidInputError(f"{path} not found: this dataset has no nested training subsets "
+    doc = read_document(path, SUBSETS_FORMAT, SUBSETS_VERSION, kind="subsets file",
+                        missing="this dataset has no nested training subsets "
                                 "(`equigrasp synth --scales ...` or `--splits-from DIR` writes them)")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(f"{path} is not valid JSON ({exc})") from None
-    require(isinstance(doc, dict) and doc.get("format") == SUBSETS_FORMAT and isinstance(doc.get("subsets"), dict),
-            f"{path} is not an equigrasp subsets file (format {SUBSETS_FORMAT!r})")
-    require(int(doc.get("version", 0)) <= SUBSETS_VERSION,
-            f"{path}: subsets version {doc.get('version')} is newer than this equigrasp reads; upgrade")
+    require(isinstance(doc.get("subsets"), dict), f"{path} is not an equigrasp subsets file (format {SUBSETS_FORMAT!r})")
     return doc
 
 
