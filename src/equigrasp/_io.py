@@ -1,4 +1,5 @@
-"""Atomic file writes (readers see the old file or the whole new one, never a torn one), and reading versioned JSON documents."""
+"""Files: atomic writes (readers see the old file or the whole new one, never a torn one) and
+versioned JSON documents read with clear errors."""
 
 from __future__ import annotations
 
