@@ -19,6 +19,8 @@ geometric          rotations from geometry alone (palm against the inward normal
                    random hull point, random roll about it), then stage 3
 retrieval          no learning: the nearest training object's passing grasps (by sorted
                    principal extents), moved by centroid and principal axes onto the object
+retrieval_ranked   no learning: the 3 nearest training objects' passing grasps (64 each) under
+                   the 4 sign choices of the axes, the n of lowest synthesis energy on the cloud
 dataset            the dataset's own passing grasps (what the rungs aim at)
 =================  ========================================================================
 
@@ -51,7 +53,8 @@ from equigrasp.grasp import Grasp
 from equigrasp.objects import load_object
 from equigrasp.sim import judge_grasps
 
-ROWS = ("full", "oracle_rotation", "oracle_rt", "mean_joints", "geometric", "retrieval", "dataset")
+ROWS = ("full", "oracle_rotation", "oracle_rt", "mean_joints", "geometric", "retrieval", "retrieval_ranked",
+        "dataset")
 CLEAN_MM = 5.0
 
 
@@ -113,6 +116,8 @@ class Ladder:
             return cycled(passing(self.data, object_id), n)
         if row == "retrieval":
             return self.retrieval(object_id)
+        if row == "retrieval_ranked":
+            return self.retrieval_ranked(object_id)
         if row == "geometric":
             return model.sample(self.cloud(object_id), n, generator=g, rotation=self.geometric_rotations(object_id, g))
         truth = cycled(passing(self.data, object_id), n)
@@ -139,16 +144,41 @@ class Ladder:
             self._frames[object_id] = principal_frame(self.clouds.full(object_id)[0].double().numpy())
         return self._frames[object_id]
 
-    def retrieval(self, object_id: str) -> Grasp:
-        c, axes, extents = self.frame(object_id)
+    def nearest_train(self, object_id: str, k: int) -> list[str]:
+        """The k training objects (not ``object_id``) whose sorted principal extents are nearest."""
+        extents = self.frame(object_id)[2]
         candidates = [i for i in self.train_ids if i != object_id]
-        nearest = min(candidates, key=lambda i: float(np.abs(np.log(self.frame(i)[2] / extents)).sum()))
-        c0, axes0, _ = self.frame(nearest)
-        A = torch.from_numpy(axes @ axes0.T)  # train principal frame -> this object's
-        source = cycled(passing(self.data, nearest), self.n)
+        return sorted(candidates, key=lambda i: float(np.abs(np.log(self.frame(i)[2] / extents)).sum()))[:k]
+
+    def moved(self, source: Grasp, source_id: str, object_id: str, flip=(1.0, 1.0, 1.0)) -> Grasp:
+        """``source`` (grasps of ``source_id``) moved onto ``object_id`` by centroids and principal
+        axes (axis signs times ``flip``, a proper rotation when the flips multiply to 1)."""
+        c, axes, _ = self.frame(object_id)
+        c0, axes0, _ = self.frame(source_id)
+        A = torch.from_numpy((axes * np.asarray(flip)) @ axes0.T)  # source principal frame -> this object's
         R = (A @ source.rotation.double()).float()
         t = (torch.from_numpy(c) + (source.translation.double() - torch.from_numpy(c0)) @ A.T).float()
         return Grasp(source.hand, R, t, source.joints.float(), source.joint_names)
+
+    def retrieval(self, object_id: str) -> Grasp:
+        nearest = self.nearest_train(object_id, 1)[0]
+        return self.moved(cycled(passing(self.data, nearest), self.n), nearest, object_id)
+
+    def retrieval_ranked(self, object_id: str) -> Grasp:
+        """The 3 nearest training objects, each under the 4 sign choices of the principal axes, up
+        to 64 passing grasps each; the n with the lowest synthesis energy against the cloud."""
+        from equigrasp.methods.refine import energy_scores
+
+        pool = []
+        for source_id in self.nearest_train(object_id, 3):
+            source = passing(self.data, source_id)
+            source = source[list(range(min(64, len(source))))]
+            for flip in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
+                pool.append(self.moved(source, source_id, object_id, flip))
+        pool = Grasp.cat(pool)
+        scores = energy_scores(pool, self.cloud(object_id), self.model.hand,
+                               generator=self.generator(object_id, "retrieval_ranked"))
+        return pool[torch.argsort(scores, descending=True)[:self.n].tolist()]
 
 
 def judge_row(grasps: Grasp, object_id: str, preset: str, workers: int) -> dict:
