@@ -18,7 +18,7 @@ import torch
 
 from equigrasp._io import atomic_path
 from equigrasp.errors import InvalidInputError, require
-from equigrasp.geometry.so3 import matrix_to_rot6d, rot6d_to_matrix
+from equigrasp.geometry.so3 import matrix_to_rot6d, orthonormality, rot6d_to_matrix
 
 FORMAT_VERSION = 1
 UNITS = "m,rad"
@@ -136,7 +136,7 @@ class Grasp:
         scale = torch.as_tensor(scale, dtype=self.rotation.dtype)
         require(rotation.shape == (3, 3) and translation.shape == (3,),
                 "transform takes rotation (3, 3) and translation (3,)")
-        err, det = _orthonormality(rotation)
+        err, det = orthonormality(rotation)
         require(float(err) < 1e-4 and float(det) > 0,
                 "transform needs a proper rotation (orthonormal, det +1); got a matrix that is not")
         require(bool(scale > 0), f"scale must be positive, got {float(scale)}")
@@ -176,7 +176,7 @@ class Grasp:
             if bad.any():
                 first = int(bad.reshape(len(value), -1).any(-1).nonzero()[0, 0])
                 raise InvalidInputError(f"{source}: {name} of grasp {first} is not finite")
-        err, det = _orthonormality(self.rotation)
+        err, det = orthonormality(self.rotation)
         bad = (err > 1e-3) | (det < 0)
         if bad.any():
             first = int(bad.nonzero()[0, 0])
@@ -302,13 +302,6 @@ def _reorder_joints(grasp: Grasp, target: tuple[str, ...], source: str) -> Grasp
     order = torch.tensor([grasp.joint_names.index(n) for n in target])
     fields = {n: getattr(grasp, n)[:, order] for n in _JOINT_FIELDS if getattr(grasp, n) is not None}
     return dataclasses.replace(grasp, joint_names=target, **fields)
-
-
-def _orthonormality(rotation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """For R (..., 3, 3), in float64: max |R^T R - I| (...) and det R (...)."""
-    r = rotation.double()
-    err = (r.transpose(-1, -2) @ r - torch.eye(3, dtype=r.dtype)).abs().amax(dim=(-1, -2))
-    return err, torch.linalg.det(r)
 
 
 def _text(value: object) -> str:

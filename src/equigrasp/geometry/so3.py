@@ -266,6 +266,13 @@ def random_rotation(
     return quaternion_to_matrix(q)
 
 
+def orthonormality(rotation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For R (..., 3, 3), in float64: max |R^T R - I| (...) and det R (...) (a rotation: ~0 and 1)."""
+    r = rotation.double()
+    err = (r.transpose(-1, -2) @ r - torch.eye(3, dtype=r.dtype, device=r.device)).abs().amax(dim=(-1, -2))
+    return err, torch.linalg.det(r)
+
+
 def project_to_so3(M: torch.Tensor) -> torch.Tensor:
     """Closest rotation in Frobenius norm (Procrustes): ``U diag(1, 1, det(U V^T)) V^T``, ``(..., 3, 3)``."""
     check_last_dims(M, (3, 3), "M")

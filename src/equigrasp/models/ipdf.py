@@ -139,9 +139,9 @@ class EquivariantIPDF(nn.Module):
         require(rotations.dtype == self.input.weight.dtype, f"{name} is {rotations.dtype}, the model is "
                 f"{self.input.weight.dtype}; convert it")
         require(bool(torch.isfinite(rotations).all()), f"{name} contains NaN or inf")
-        eye = torch.eye(3, dtype=rotations.dtype, device=rotations.device)
-        err = (rotations.transpose(-1, -2) @ rotations - eye).abs().amax().item()
-        require(err < 1e-3 and bool((torch.det(rotations) > 0).all()),
+        errors, det = so3.orthonormality(rotations)
+        err = float(errors.max())
+        require(err < 1e-3 and bool((det > 0).all()),
                 f"{name} must be rotation matrices (R^T R = I, det 1); max |R^T R - I| = {err:.3g}; "
                 "use equigrasp.geometry.so3.project_to_so3")
         return rotations

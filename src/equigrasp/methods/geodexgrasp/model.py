@@ -30,7 +30,7 @@ from safetensors.torch import load_file, save_file
 
 from equigrasp._io import atomic_path, atomic_write
 from equigrasp.errors import InvalidInputError, require
-from equigrasp.geometry.so3 import matrix_to_rot6d, rot6d_to_matrix
+from equigrasp.geometry.so3 import matrix_to_rot6d, orthonormality, rot6d_to_matrix
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import CONFIG_FILE, check_cloud
 from equigrasp.methods.geodexgrasp.config import GeoDexGraspConfig
@@ -205,13 +205,13 @@ class GeoDexGrasp(torch.nn.Module):
         if cfg.stage3 == "vn":
             centred = points[:, sub] - features.centroid[:, None, :]
             frame = torch.eye(3).expand_as(R) if cfg.coupled else R
-            eps = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), frame,
+            out = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), frame,
                                 *self.shape_condition(features))
         else:
-            eps = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features))
+            out = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features))
         # L1 (Table 7) on what the network predicts: the noise (the paper's), h_0 or v
-        noise_loss = (eps - cfg.schedule.target(cfg.prediction, h0, noise, timesteps)).abs().mean()
-        x0 = cfg.schedule.to_eps_x0(cfg.prediction, eps, h_t, timesteps)[1]
+        noise_loss = (out - cfg.schedule.target(cfg.prediction, h0, noise, timesteps)).abs().mean()
+        x0 = cfg.schedule.to_eps_x0(cfg.prediction, out, h_t, timesteps)[1]
         contact, penetration = self.physics_terms(x0, R, cloud, cloud_normals)
         # appendix B.2.3: physics weights ramp 0 -> 1 over stage 3's first physics_ramp_steps steps
         ramp = 1.0 if step is None else min(1.0, float(step) / cfg.physics_ramp_steps)
@@ -286,9 +286,9 @@ class GeoDexGrasp(torch.nn.Module):
             require(isinstance(rotation, torch.Tensor) and tuple(rotation.shape) == (n, 3, 3),
                     f"rotation must be a ({n}, 3, 3) tensor, got {tuple(getattr(rotation, 'shape', ()))}")
             rotation = rotation.float()
-            orthogonal = rotation @ rotation.transpose(1, 2) - torch.eye(3)
-            require(bool(torch.isfinite(rotation).all()) and float(orthogonal.abs().max()) < 1e-4
-                    and bool((torch.linalg.det(rotation) > 0).all()), "rotation must hold rotation matrices")
+            err, det = orthonormality(rotation)
+            require(bool(torch.isfinite(rotation).all()) and float(err.max()) < 1e-4 and bool((det > 0).all()),
+                    "rotation must hold rotation matrices (R^T R = I, det +1); use equigrasp.geometry.so3.project_to_so3")
         if translation is not None:
             require(rotation is not None, "a given translation needs the given rotation too")
             require(isinstance(translation, torch.Tensor) and tuple(translation.shape) == (n, 3)
