@@ -18,26 +18,7 @@ pip=("$work/venv/bin/python" -m pip install -q)
 "${pip[@]}" --upgrade pip && "${pip[@]}" torch==2.13.0 && "${pip[@]}" -e "$root[all,test]" \
     || { echo "check_latest: the install from the ranges failed"; exit 1; }
 echo "== resolved from the ranges, where it differs from the lock"
-"$work/venv/bin/python" - "$root/requirements/lock.txt" <<'PY'
-import importlib.metadata, re, sys
-name = lambda s: re.sub(r"[-_.]+", "-", s).lower()
-lock = {}
-for line in open(sys.argv[1]):
-    line = line.split("#", 1)[0].strip()
-    if line:
-        n, _, v = line.partition("==")
-        lock[name(n)] = v
-same = 0
-for d in sorted(importlib.metadata.distributions(), key=lambda d: name(d.metadata["Name"])):
-    n, v = name(d.metadata["Name"]), d.version.split("+")[0]
-    if n in ("equigrasp", "pip", "setuptools", "wheel"):
-        continue
-    if lock.get(n) == v:
-        same += 1
-    else:
-        print(f"  {n}: {lock.get(n, 'not in the lock')} -> {v}")
-print(f"  ({same} packages as locked)")
-PY
+"$work/venv/bin/python" "$root/scripts/verify_lock.py" --report "$root/requirements/lock.txt"
 echo "== newer releases that the ranges (ours or our dependencies') keep out"
 "$work/venv/bin/python" -m pip list --outdated 2>/dev/null | tail -n +3 | sed 's/^/  /' || true
 echo "== the suite, in this checkout, on the fresh venv"

@@ -4,6 +4,9 @@ Run by scripts/setup.sh after installing: ``python scripts/verify_lock.py requir
 A package the lock does not name (a dependency added without re-locking) or one at another
 version (an install that ignored the lock) is an error that says what to do. A local version
 label is ignored (the lock's torch==2.13.0 is the CPU build 2.13.0+cpu here).
+
+``--report`` (scripts/check_latest.sh) only lists where this environment differs from the lock
+(pip, setuptools and wheel left out) and exits 0.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import re
 import sys
 
 SELF = {"equigrasp"}
+INSTALLERS = {"pip", "setuptools", "wheel"}
 
 
 def _name(text: str) -> str:
@@ -29,19 +33,35 @@ def pins(path: str) -> dict[str, str]:
     return out
 
 
-def main(path: str) -> int:
-    locked = pins(path)
-    problems = []
+def differences(path: str, skip: set[str]) -> tuple[list[tuple[str, str, str | None]], int]:
+    """(name, installed version, locked version or None) of every installed package that differs
+    from the lock, sorted, and how many match it; ``skip`` names are left out."""
+    locked, differ, same = pins(path), [], 0
     for dist in importlib.metadata.distributions():
         name, version = _name(dist.metadata["Name"]), dist.version.split("+", 1)[0]
-        if name in SELF:
+        if name in skip:
             continue
-        if name not in locked:
-            problems.append(f"{name} {version} is installed but not in {path}")
-        elif locked[name] != version:
-            problems.append(f"{name} {version} is installed, {path} pins {locked[name]}")
-    if problems:
-        print("the environment does not match the lock:\n  " + "\n  ".join(sorted(problems))
+        if locked.get(name) == version:
+            same += 1
+        else:
+            differ.append((name, version, locked.get(name)))
+    return sorted(differ), same
+
+
+def main(argv: list[str]) -> int:
+    report = "--report" in argv
+    args = [a for a in argv if a != "--report"]
+    path = args[0] if args else "requirements/lock.txt"
+    differ, same = differences(path, SELF | INSTALLERS if report else SELF)
+    if report:
+        for name, version, pinned in differ:
+            print(f"  {name}: {pinned or 'not in the lock'} -> {version}")
+        print(f"  ({same} packages as locked)")
+        return 0
+    if differ:
+        problems = [f"{name} {version} is installed but not in {path}" if pinned is None
+                    else f"{name} {version} is installed, {path} pins {pinned}" for name, version, pinned in differ]
+        print("the environment does not match the lock:\n  " + "\n  ".join(problems)
               + "\nre-lock with `bash scripts/lock.sh` if a dependency changed, then rerun scripts/setup.sh",
               file=sys.stderr)
         return 1
@@ -49,4 +69,4 @@ def main(path: str) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "requirements/lock.txt"))
+    sys.exit(main(sys.argv[1:]))
