@@ -97,8 +97,16 @@ class Ladder:
     def __init__(self, model, data: Path, n: int, seed: int = 0):
         self.model, self.data, self.n, self.seed = model, data, n, seed
         self.clouds = ObjectClouds(None, model.config.num_points)
-        self.train_ids = [i for i in load_splits(data)["train"] if load_index(data)["objects"].get(i, {}).get("passed")]
+        index = load_index(data)["objects"]
+        self.train_ids = [i for i in load_splits(data)["train"] if index.get(i, {}).get("passed")]
         self._frames: dict[str, tuple] = {}
+        self._passing: dict[str, Grasp] = {}
+
+    def passing(self, object_id: str) -> Grasp:
+        """The object's passing dataset grasps, read once."""
+        if object_id not in self._passing:
+            self._passing[object_id] = passing(self.data, object_id)
+        return self._passing[object_id]
 
     def cloud(self, object_id: str) -> torch.Tensor:
         points, normals = self.clouds.full(object_id)
@@ -113,14 +121,14 @@ class Ladder:
         if row == "full":
             return model.sample(self.cloud(object_id), n, generator=g)
         if row == "dataset":
-            return cycled(passing(self.data, object_id), n)
+            return cycled(self.passing(object_id), n)
         if row == "retrieval":
             return self.retrieval(object_id)
         if row == "retrieval_ranked":
             return self.retrieval_ranked(object_id)
         if row == "geometric":
             return model.sample(self.cloud(object_id), n, generator=g, rotation=self.geometric_rotations(object_id, g))
-        truth = cycled(passing(self.data, object_id), n)
+        truth = cycled(self.passing(object_id), n)
         R = truth.rotation.float()
         if row == "oracle_rotation":
             return model.sample(self.cloud(object_id), n, generator=g, rotation=R)
@@ -162,7 +170,7 @@ class Ladder:
 
     def retrieval(self, object_id: str) -> Grasp:
         nearest = self.nearest_train(object_id, 1)[0]
-        return self.moved(cycled(passing(self.data, nearest), self.n), nearest, object_id)
+        return self.moved(cycled(self.passing(nearest), self.n), nearest, object_id)
 
     def retrieval_ranked(self, object_id: str) -> Grasp:
         """The 3 nearest training objects, each under the 4 sign choices of the principal axes, up
@@ -171,7 +179,7 @@ class Ladder:
 
         pool = []
         for source_id in self.nearest_train(object_id, 3):
-            source = passing(self.data, source_id)
+            source = self.passing(source_id)
             source = source[list(range(min(64, len(source))))]
             for flip in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
                 pool.append(self.moved(source, source_id, object_id, flip))
