@@ -84,6 +84,7 @@ def test_panda_open_pose_is_fully_open():
     assert hand.canonical_open_pose().tolist() == pytest.approx([0.04, 0.04])
 
 
+@pytest.mark.usefixtures("one_thread")  # idle torch worker threads would add their spin-wait to the CPU time
 def test_shadow_builds_quickly():
     start = time.process_time()  # CPU time of this process: other jobs on the machine do not count
     HandModel(get_spec("shadow"))
