@@ -72,3 +72,33 @@ def test_sample_names_hands_and_methods_without_a_model(model_dir, tmp_path, cap
     assert "makes shadow grasps, not allegro" in capsys.readouterr().err
     assert main(["sample", "--method", "gdn", "--out", str(tmp_path / "g.h5")]) == 2
     assert "no shipped gdn model for hand 'shadow'" in capsys.readouterr().err
+
+
+def test_sample_ranks_by_the_evaluator_the_energy_or_not_at_all(model_dir, tmp_path, capsys):
+    from test_models_evaluator import TINY as TINY_EVALUATOR
+
+    from equigrasp.models.evaluator import GraspEvaluator
+
+    torch.manual_seed(0)
+    evaluator_dir = GraspEvaluator(TINY_EVALUATOR).save_pretrained(tmp_path / "evaluator")
+    common = ["sample", "--model", str(model_dir), "--object", "primitives/sphere_r040", "--num", "6", "--seed", "4"]
+    files = {}
+    for rank in ("none", "energy", "evaluator"):
+        files[rank] = tmp_path / f"{rank}.h5"
+        extra = ["--evaluator", str(evaluator_dir)] if rank == "evaluator" else []
+        assert main(common + ["--rank", rank, "--out", str(files[rank])] + extra) == 0
+    unranked, by_energy, by_evaluator = (Grasp.load(files[r]) for r in ("none", "energy", "evaluator"))
+    assert unranked.scores is None  # the model's own order, unscored
+    for ranked in (by_energy, by_evaluator):
+        assert bool((ranked.scores[:-1] >= ranked.scores[1:]).all())  # best first
+        # the same six grasps, reordered
+        assert sorted(ranked.translation[:, 0].tolist()) == sorted(unranked.translation[:, 0].tolist())
+    assert bool(((by_evaluator.scores > 0) & (by_evaluator.scores < 1)).all())  # probabilities
+    assert by_energy.scores.tolist() != by_evaluator.scores.tolist()
+    capsys.readouterr()
+    assert main(common + ["--rank", "energy", "--evaluator", str(evaluator_dir), "--out", str(tmp_path / "x.h5")]) == 2
+    assert "--evaluator is used only by --rank evaluator" in capsys.readouterr().err
+    assert main(common + ["--rank", "evaluator", "--evaluator", str(model_dir), "--out", str(tmp_path / "x.h5")]) == 2
+    assert "not a grasp evaluator" in capsys.readouterr().err
+    assert main(common + ["--model", str(evaluator_dir), "--out", str(tmp_path / "x.h5")]) == 2
+    assert "is a grasp evaluator, not a grasp generator" in capsys.readouterr().err

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from equigrasp.errors import InvalidInputError
 
-TRAINABLE = ("geodexgrasp",)
+TRAINABLE = ("geodexgrasp", "evaluator")
 
 
 def _read_json(path: str | None) -> dict:
@@ -76,6 +76,10 @@ def _train(args: argparse.Namespace) -> int:
     _threads(args)
     if args.method not in TRAINABLE:
         raise InvalidInputError(f"unknown method {args.method!r}; trainable: {', '.join(TRAINABLE)}")
+    if args.method == "evaluator":
+        return _train_evaluator(args)
+    if "," in args.data:
+        raise InvalidInputError(f"{args.method} trains on one dataset folder, got --data {args.data}")
     overrides = _read_json(args.config)
     if args.hand is not None:
         overrides["hand"] = args.hand
@@ -91,6 +95,35 @@ def _train(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps({"model": f"{args.out}/model", "method": args.method, "hand": config.hand,
                               "parameters": params, "steps": steps}))
+        else:
+            print(f"wrote {args.out}/model ({params:,} parameters)")
+    return 0
+
+
+def _train_evaluator(args: argparse.Namespace) -> int:
+    """``equigrasp train evaluator --data A,B --out RUN``: the shared grasp evaluator on labelled grasps."""
+    from equigrasp.methods.evaluator_training import train_evaluator
+    from equigrasp.models.evaluator import EvaluatorConfig
+
+    ignored = [flag for flag, value, default in (("--encoder", args.encoder, None), ("--augment", args.augment, "none"),
+                                                 ("--grasp-fraction", args.grasp_fraction, 1.0))
+               if value != default]
+    if ignored:
+        raise InvalidInputError(f"{', '.join(ignored)} {'is' if len(ignored) == 1 else 'are'} for geodexgrasp, not "
+                                "the evaluator (it reads the grasps in their wrist frame: no encoder, no augmentation)")
+    overrides = _read_json(args.config)
+    if args.hand is not None:
+        overrides["hand"] = args.hand
+    config = EvaluatorConfig.from_dict(overrides)
+    folders = [d for d in args.data.split(",") if d]
+    log = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    model = train_evaluator(folders, args.out, config, _train_config(args, args.steps_evaluator),
+                            val_split=None if args.val_split == "none" else args.val_split, log=log)
+    params = sum(p.numel() for p in model.parameters())
+    if os.environ.get("RANK", "0") == "0":
+        if args.json:
+            print(json.dumps({"model": f"{args.out}/model", "method": "evaluator", "hand": config.hand,
+                              "parameters": params, "steps": args.steps_evaluator}))
         else:
             print(f"wrote {args.out}/model ({params:,} parameters)")
     return 0
@@ -125,13 +158,15 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("train", help="train a method on a dataset folder (resumable, torchrun-launchable)")
     p.add_argument("method", help=f"method: {', '.join(TRAINABLE)}")
-    p.add_argument("--data", required=True, help="dataset folder (made by `equigrasp synth`)")
+    p.add_argument("--data", required=True, help="dataset folder (made by `equigrasp synth`); the evaluator takes "
+                                                 "several, comma-separated")
     p.add_argument("--out", required=True, help="run folder (resumes if it holds checkpoints)")
     p.add_argument("--hand", default=None, help="hand (default: the config's, shadow)")
     p.add_argument("--encoder", default=None, help="pre-trained encoder folder (frozen); default: train it too")
     p.add_argument("--steps-rotation", type=int, default=1000, help="stage 2 (IPDF) steps (1000)")
     p.add_argument("--steps-pose", type=int, default=1000, help="stage 3 (diffusion) steps (1000)")
     p.add_argument("--steps-joint", type=int, default=0, help="joint fine-tuning steps (0)")
+    p.add_argument("--steps-evaluator", type=int, default=4000, help="evaluator steps (4000)")
     p.add_argument("--augment", choices=("none", "rotation"), default="none",
                    help="random SO(3) rotation of every training item ('rotation': what the coupled baseline "
                         "needs; the equivariant model gains nothing) (none)")

@@ -28,17 +28,71 @@ def _methods() -> dict:
 
 
 def shipped_models() -> tuple[str, ...]:
-    """Names of the models shipped in this installation."""
+    """Names of the grasp generators shipped in this installation (evaluators: :func:`shipped_evaluators`)."""
+    return tuple(name for name, method in _shipped().items() if method != _evaluator_method())
+
+
+def shipped_evaluators() -> tuple[str, ...]:
+    """Names of the grasp evaluators shipped in this installation (``evaluator-<hand>``)."""
+    return tuple(name for name, method in _shipped().items() if method == _evaluator_method())
+
+
+def _evaluator_method() -> str:
+    from equigrasp.models.evaluator import METHOD
+
+    return METHOD
+
+
+def _shipped() -> dict[str, object]:
+    """{shipped folder name: the method its config names}."""
     if not SHIPPED_DIR.is_dir():
-        return ()
-    return tuple(sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / CONFIG_FILE).is_file()))
+        return {}
+    found = {}
+    for folder in sorted(SHIPPED_DIR.iterdir()):
+        if (folder / CONFIG_FILE).is_file():
+            try:
+                found[folder.name] = json.loads((folder / CONFIG_FILE).read_text()).get("method")
+            except (ValueError, AttributeError):
+                found[folder.name] = None
+    return found
 
 
 def load(name_or_path: str | os.PathLike):
     """A :class:`~equigrasp.methods.base.GraspGenerator` from a shipped model name or a saved folder."""
+    from equigrasp.models.evaluator import METHOD as EVALUATOR
+
+    path, config, method = _resolve(name_or_path)
+    methods = _methods()
+    if method == EVALUATOR:
+        raise InvalidInputError(f"{path} is a grasp evaluator, not a grasp generator; load it with "
+                                "equigrasp.load_evaluator (CLI: sample --rank evaluator --evaluator PATH)")
+    if method not in methods:
+        raise UnknownNameError(f"{config} is for method {method!r}; known methods: {', '.join(sorted(methods))}")
+    return methods[method].from_pretrained(path)
+
+
+def load_evaluator(name_or_path: str | os.PathLike):
+    """A :class:`~equigrasp.models.evaluator.GraspEvaluator` from a shipped name (``evaluator-shadow``)
+    or a saved folder."""
+    from equigrasp.models.evaluator import METHOD, GraspEvaluator
+
+    path, config, method = _resolve(name_or_path)
+    if method != METHOD:
+        raise InvalidInputError(f"{path} holds a {method!r} model, not a grasp evaluator")
+    return GraspEvaluator.from_pretrained(path)
+
+
+def shipped_evaluator(hand: str) -> str | None:
+    """The name of the evaluator shipped for ``hand`` (``evaluator-<hand>``), or None."""
+    name = f"evaluator-{hand}"
+    return name if name in shipped_evaluators() else None
+
+
+def _resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path, object]:
+    """(folder, its config.json, the method it names) of a shipped name or a saved folder."""
     path = Path(name_or_path)
     if not path.is_dir():
-        shipped = shipped_models()
+        shipped = tuple(_shipped())
         if str(name_or_path) not in shipped:
             raise UnknownNameError(f"no model {str(name_or_path)!r}: not a folder, and not a shipped model "
                                    f"(shipped: {', '.join(shipped) or 'none in this version'}); give the folder "
@@ -49,9 +103,6 @@ def load(name_or_path: str | os.PathLike):
         raise InvalidInputError(f"{path} has no {CONFIG_FILE}; it is not a saved model folder")
     try:
         method = json.loads(config.read_text()).get("method")
-    except (json.JSONDecodeError, AttributeError) as exc:
+    except (json.JSONDecodeError, AttributeError, UnicodeDecodeError) as exc:
         raise InvalidInputError(f"{config} is not a valid model config ({exc})") from None
-    methods = _methods()
-    if method not in methods:
-        raise UnknownNameError(f"{config} is for method {method!r}; known methods: {', '.join(sorted(methods))}")
-    return methods[method].from_pretrained(path)
+    return path, config, method

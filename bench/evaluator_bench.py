@@ -1,0 +1,110 @@
+"""Does ranking pick grasps that hold? Success of the top 8 of 256 samples per object, ranked three ways.
+
+    python bench/evaluator_bench.py --evaluator evaluator-shadow --samples datasets/shadow-v1-samples \
+        [--split test] [--k 8] [--out figures.json]
+
+``--samples`` is a folder of a model's judged samples (``bench/judged_samples.py``): every
+object's samples were judged once (``default`` preset, plus ``dexgraspbench`` where stored), so
+the top ``--k`` of each ranking is read off the stored verdicts, with no new simulation. Rankings,
+on the cloud the model sampled from (the dataset cloud, the model's ``num_points``, seed 0):
+
+* ``none``: the samples in the model's order (its first ``k``; the expected success of any ``k``);
+* ``energy``: minus the synthesis energy against the cloud (what ``sample --rank energy`` sorts by);
+* ``evaluator``: the grasp evaluator's probability of passing (``sample --rank evaluator``);
+* ``best possible``: ``min(1, passes / k)`` (a ranking that knew the verdicts).
+
+Prints a Markdown table (success and clean success, penetration <= 5 mm, of the top ``k``; the
+dexgraspbench verdict of the same grasps) pooled over the objects of ``--split``, the evaluator's
+ROC AUC within objects, and the evaluator's time per grasp.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+
+CLEAN_M = 0.005
+
+
+def main() -> int:
+    from equigrasp.data.dataset import ObjectClouds, load_splits
+    from equigrasp.data.shards import load_index, read_shard
+    from equigrasp.hands import get_hand
+    from equigrasp.methods.evaluator_training import auc_within
+    from equigrasp.methods.refine import energy_scores
+    from equigrasp.pretrained import load
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--evaluator", default="evaluator-shadow")
+    parser.add_argument("--samples", default="datasets/shadow-v1-samples")
+    parser.add_argument("--split", default="test")
+    parser.add_argument("--k", type=int, default=8)
+    parser.add_argument("--points", type=int, default=2048, help="cloud points the model sampled from (2048)")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    evaluator = load(args.evaluator)
+    index = load_index(args.samples)["objects"]
+    ids = [i for i in sorted(load_splits(args.samples)[args.split]) if i in index]
+    clouds = ObjectClouds(None, args.points)
+    hand = get_hand(evaluator.config.hand)
+    rows = {name: {"success": [], "clean": [], "dexgraspbench": [], "penetration": []}
+            for name in ("none", "energy", "evaluator")}
+    best, all_success, aucs = [], [], {"energy": ([], [], []), "evaluator": ([], [], [])}
+    seconds, scored = 0.0, 0
+    for object_id in ids:
+        shard = read_shard(f"{args.samples}/{index[object_id]['file']}")
+        points, normals = clouds.full(object_id)
+        cloud = torch.cat([points, normals], dim=1)
+        grasps, success = shard.grasp, shard.success
+        pen = shard.metrics["penetration"]
+        dgb = shard.metrics.get("judge_dexgraspbench", np.full(len(success), np.nan))
+        start = time.perf_counter()
+        scores = {"evaluator": evaluator.score(cloud, grasps).numpy()}
+        seconds += time.perf_counter() - start
+        scored += len(grasps)
+        scores["energy"] = energy_scores(grasps, cloud, hand, generator=torch.Generator().manual_seed(0)).numpy()
+        scores["none"] = -np.arange(len(grasps), dtype=np.float64)
+        for name, s in scores.items():
+            top = np.argsort(-s, kind="stable")[:args.k]
+            rows[name]["success"].append(success[top].mean())
+            rows[name]["clean"].append((success[top] & (pen[top] <= CLEAN_M)).mean())
+            rows[name]["dexgraspbench"].append(np.nanmean(dgb[top]) if np.isfinite(dgb).any() else np.nan)
+            rows[name]["penetration"].append(1e3 * pen[top].mean())
+            if name in aucs:
+                for part, value in zip(aucs[name], (s, success, [object_id] * len(s))):
+                    part.extend(np.asarray(value).tolist())
+        best.append(min(1.0, success.sum() / args.k))
+        all_success.append(success.mean())
+    figures = {name: {k: float(np.nanmean(v)) for k, v in row.items()} for name, row in rows.items()}
+    figures["best_possible"] = {"success": float(np.mean(best))}
+    figures["all_samples"] = {"success": float(np.mean(all_success))}
+    for name, (s, y, g) in aucs.items():
+        figures[name]["auc"] = auc_within(np.array(s), np.array(y, dtype=float), g)
+    figures["evaluator_ms_per_grasp"] = 1e3 * seconds / max(1, scored)
+    figures["objects"] = len(ids)
+    print(f"{args.split}: {len(ids)} objects, top {args.k} of each object's {len(grasps)} samples")
+    print("| ranking | success | clean | dexgraspbench | penetration (mm) | AUC within objects |")
+    print("|---|---|---|---|---|---|")
+    for name in ("none", "energy", "evaluator"):
+        f = figures[name]
+        auc = f"{f['auc']:.3f}" if "auc" in f else "-"
+        print(f"| {name} | {100 * f['success']:.1f} % | {100 * f['clean']:.1f} % | {100 * f['dexgraspbench']:.1f} % | "
+              f"{f['penetration']:.2f} | {auc} |")
+    print(f"| best possible | {100 * figures['best_possible']['success']:.1f} % | | | | |")
+    print(f"all samples: {100 * figures['all_samples']['success']:.1f} %; evaluator "
+          f"{figures['evaluator_ms_per_grasp']:.2f} ms per grasp")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(figures, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
