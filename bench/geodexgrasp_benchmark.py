@@ -37,7 +37,6 @@ import torch
 
 from equigrasp._io import atomic_write
 from equigrasp.data.dataset import GraspDataset
-from equigrasp.eval.diversity import joint_std, rotation_diversity_deg
 from equigrasp.eval.equivariance import EquivarianceConfig, measure_equivariance
 from equigrasp.eval.evaluate import EvalConfig, evaluate
 from equigrasp.eval.shake import shake_judge
@@ -47,6 +46,7 @@ from equigrasp.methods.base import OracleGenerator
 from equigrasp.methods.geodexgrasp import GeoDexGrasp
 from equigrasp.methods.refine import ANNEAL_CONFIG, REFINE_CONFIG, Refined
 from equigrasp.methods.synthesis import SynthesisGenerator
+from equigrasp.metrics.diversity import joint_std, rotation_diversity_deg
 from equigrasp.objects import load_object
 
 

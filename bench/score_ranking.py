@@ -27,9 +27,8 @@ def auc(scores: np.ndarray, labels: np.ndarray) -> float:
 
 
 def main() -> int:
-    from equigrasp.cli_sample import model_points, sample_for
+    from equigrasp.api import judge, model_points, sample_for
     from equigrasp.data.dataset import load_splits
-    from equigrasp.eval.cli import judge_grasps
     from equigrasp.objects.inputs import load_input
     from equigrasp.pretrained import load
 
@@ -47,7 +46,7 @@ def main() -> int:
         generator = torch.Generator().manual_seed(i)
         given = load_input(object_id, points=model_points(model), generator=generator)
         grasps, _ = sample_for(model, given, args.n, generator)
-        report = judge_grasps(grasps, given.object, method=args.model)
+        report = judge(grasps, given.object, method=args.model)
         scores.append(grasps.scores.numpy())
         success.append(np.asarray(report.objects[0].per_grasp["success"], bool))
         print(f"{object_id}: {success[-1].mean():.3f} of {args.n} pass", file=sys.stderr)

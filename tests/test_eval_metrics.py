@@ -10,13 +10,13 @@ import pytest
 import torch
 import trimesh
 
-from equigrasp.eval.contact import (
+from equigrasp.metrics.contact import (
     contact_counts,
     contact_summary,
     finger_groups,
     penetration_depth,
 )
-from equigrasp.eval.diversity import (
+from equigrasp.metrics.diversity import (
     UNIFORM_MEAN_ANGLE_DEG,
     diversity,
     joint_std,
@@ -160,7 +160,7 @@ def test_finger_groups_of_the_shadow_hand():
 
 
 def test_q1_of_the_hand_contacts(cube):
-    from equigrasp.eval.forces import hand_q1
+    from equigrasp.metrics.forces import hand_q1
     from equigrasp.physics.q1 import q1_epsilon
 
     # palm candidate 2 mm off the -y face, finger one on the +x face, finger two on the -x face
@@ -177,7 +177,7 @@ def test_q1_of_the_hand_contacts(cube):
 
 
 def test_predicted_force_checks_by_hand(cube):
-    from equigrasp.eval.forces import predicted_force_checks
+    from equigrasp.metrics.forces import predicted_force_checks
 
     contacts = torch.tensor([[[0.05, 0, 0], [-0.05, 0, 0]]])
     outward = torch.tensor([[[1.0, 0, 0], [-1.0, 0, 0]]])

@@ -41,7 +41,7 @@ def test_shipped_models_load_by_name(tmp_path, monkeypatch):
 
 
 def test_the_default_model_ships_loads_by_name_and_samples_valid_grasps():
-    from equigrasp.cli_sample import DEFAULT_MODEL
+    from equigrasp.pretrained import DEFAULT_MODEL
     from equigrasp.methods.geodexgrasp import GeoDexGrasp
     from equigrasp.objects import load_object
 

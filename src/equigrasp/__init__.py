@@ -44,6 +44,6 @@ def judge(grasps, obj, *, preset: str = "default"):
 
     Returns an :class:`~equigrasp.eval.Report`: ``summary`` (success rate, penetration mm,
     diversity, Q1, ...) and ``objects[0].per_grasp`` (``success``, ``penetration_mm``, ...)."""
-    from equigrasp.eval.cli import judge_grasps
+    from equigrasp.api import judge as _judge
 
-    return judge_grasps(grasps, obj, preset=preset)
+    return _judge(grasps, obj, preset=preset)

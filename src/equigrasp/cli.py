@@ -89,18 +89,9 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from equigrasp.demo import resolve_object
-    from equigrasp.errors import InvalidInputError
-    from equigrasp.grasp import Grasp
-    from equigrasp.sim.export import export_dexgraspbench
+    from equigrasp.api import export_file
 
-    grasps = Grasp.load(args.grasps)
-    object_ref = args.object if args.object is not None else grasps.object_id
-    if object_ref is None:
-        raise InvalidInputError(f"{args.grasps} names no object (no object_id attribute); "
-                                "pass --object ID|PATH")
-    written = export_dexgraspbench(grasps, resolve_object(object_ref), args.out,
-                                   config=args.preset)
+    written = export_file(args.grasps, args.out, object_ref=args.object, preset=args.preset)
     print(f"wrote {len(written.grasp_files)} DexGraspBench grasp files under {args.out} "
           f"(object folder {written.object_dir})")
     return 0

@@ -25,40 +25,10 @@ import trimesh
 
 from equigrasp.errors import InvalidInputError, UnknownNameError
 from equigrasp.hands import HandModel
-from equigrasp.objects import ObjectModel, load_object, object_set
+from equigrasp.pretrained import DEFAULT_HAND
 
-DEFAULT_HAND = "shadow"
-DEFAULT_METHOD = "geodexgrasp"
 DEFAULT_OUT = "equigrasp-demo"
 BEST_SHOWN = 3
-
-
-def default_object_id() -> str:
-    """The default object: a bottle-sized cylinder (radius 30 mm, height 120 mm)."""
-    ids = object_set("primitives")
-    preferred = "primitives/cylinder_r030_h120"
-    return preferred if preferred in ids else ids[0]
-
-
-def resolve_object(object_ref: str | None) -> ObjectModel:
-    """An object id of a built-in set, or a path to a mesh file (metres)."""
-    if object_ref is None:
-        return load_object(default_object_id())
-    if os.path.exists(object_ref):
-        return ObjectModel.from_file(object_ref)
-    return load_object(object_ref)
-
-
-def default_model(method: str, hand: str) -> str:
-    """The shipped model of ``method`` for ``hand`` (``<method>-<hand>``), or a clear error."""
-    from equigrasp.pretrained import shipped_models
-
-    name = f"{method}-{hand}"
-    shipped = shipped_models()
-    if name not in shipped:
-        raise UnknownNameError(f"no shipped {method} model for hand {hand!r} (shipped: {', '.join(shipped) or 'none'}); "
-                               f"train one (equigrasp train {method} ...) and pass --model DIR")
-    return name
 
 
 def posed_link_meshes(hand: HandModel, rotation: torch.Tensor, translation: torch.Tensor,
@@ -82,19 +52,20 @@ def best_indices(success: np.ndarray, count: int = BEST_SHOWN) -> list[int]:
 def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_dir: str | os.PathLike = DEFAULT_OUT,
              *, model: str | None = None, num: int = 64, seed: int = 0, preset: str = "default",
              refine: int = 0) -> Iterator[str]:
-    """Sample, judge and write the demo's files; yields the lines to print."""
-    from equigrasp.cli_sample import sample_grasps
-    from equigrasp.eval import diversity
-    from equigrasp.eval.cli import judge_grasps
+    """Sample, judge and write the demo's files; yields the lines to print (the use cases are
+    :func:`equigrasp.api.sample_grasps` and :func:`equigrasp.api.judge`)."""
+    from equigrasp import api
     from equigrasp.hands import get_hand
+    from equigrasp.metrics.diversity import diversity
+    from equigrasp.pretrained import default_model
     from equigrasp.viz import draw_grasps
     from equigrasp.viz.viewer import write_viewer
 
     began = time.perf_counter()
     out = Path(out_dir)
     hand = get_hand(hand_name)
-    model = model or default_model(DEFAULT_METHOD, hand.name)
-    grasps, given, sample_seconds = sample_grasps(object_id, model, num, seed=seed, refine_steps=refine, hand=hand.name)
+    model = model or default_model(hand=hand.name)
+    grasps, given, sample_seconds = api.sample_grasps(object_id, model, num, seed=seed, refine_steps=refine, hand=hand.name)
     if given.object is None:
         raise InvalidInputError(f"the demo judges its grasps, which needs a mesh; {object_id} is a {given.kind}: "
                                 "use `equigrasp sample --object ...` for clouds and depth images")
@@ -106,7 +77,7 @@ def run_demo(hand_name: str = DEFAULT_HAND, object_id: str | None = None, out_di
     grasps.save(out / "grasps.h5")
 
     judge_began = time.perf_counter()
-    report = judge_grasps(grasps, obj, preset=preset, method=f"{model} on {obj.name}",
+    report = api.judge(grasps, obj, preset=preset, method=f"{model} on {obj.name}",
                           settings={"model": model, "seed": seed, "sample_seconds": round(sample_seconds, 3),
                                     "grasps_file": "grasps.h5"})
     judge_seconds = time.perf_counter() - judge_began

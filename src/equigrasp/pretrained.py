@@ -18,6 +18,9 @@ from equigrasp.errors import InvalidInputError, UnknownNameError
 from equigrasp.methods.base import CONFIG_FILE
 
 SHIPPED_DIR = Path(__file__).parent / "pretrained_models"
+DEFAULT_METHOD = "geodexgrasp"
+DEFAULT_HAND = "shadow"
+DEFAULT_MODEL = f"{DEFAULT_METHOD}-{DEFAULT_HAND}"
 
 
 def _methods() -> dict:
@@ -30,6 +33,18 @@ def _methods() -> dict:
 def shipped_models() -> tuple[str, ...]:
     """Names of the grasp generators shipped in this installation (evaluators: :func:`shipped_evaluators`)."""
     return tuple(name for name, method in _shipped().items() if method != _evaluator_method())
+
+
+def default_model(method: str | None = None, hand: str | None = None) -> str:
+    """The shipped model of ``method`` for ``hand`` (``<method>-<hand>``; defaults
+    :data:`DEFAULT_METHOD`, :data:`DEFAULT_HAND`), or a clear error."""
+    method, hand = method or DEFAULT_METHOD, hand or DEFAULT_HAND
+    name = f"{method}-{hand}"
+    shipped = shipped_models()
+    if name not in shipped:
+        raise UnknownNameError(f"no shipped {method} model for hand {hand!r} (shipped: {', '.join(shipped) or 'none'}); "
+                               f"train one (equigrasp train {method} ...) and pass --model DIR")
+    return name
 
 
 def shipped_evaluators() -> tuple[str, ...]:

@@ -164,8 +164,8 @@ class GraspService:
 
     def grasps(self, request: dict) -> dict:
         """The answer to one ``POST /v1/grasps`` body (already schema-checked)."""
-        from equigrasp.cli_sample import model_points, sample_for
-        from equigrasp.demo import default_model
+        from equigrasp import api
+        from equigrasp.pretrained import default_model
         from equigrasp.objects.inputs import builtin_input, cloud_input, mesh_from_arrays, mesh_input
 
         limits = self.limits
@@ -177,12 +177,11 @@ class GraspService:
         require(len(given_kinds) == 1, "give exactly one of points, mesh or object, got "
                                        f"{', '.join(given_kinds) or 'none'}")
         hand = request.get("hand")
-        name = request.get("model") or default_model(request["method"], hand or "shadow")
+        name = request.get("model") or default_model(request["method"], hand)
         model = self.model(name)
-        model_hand = getattr(getattr(model, "config", None), "hand", None)
-        require(hand is None or model_hand in (None, hand), f"model {name} makes {model_hand} grasps, not {hand}")
+        api.check_hand(model, hand, name)
         generator = torch.Generator().manual_seed(request["seed"])
-        points = model_points(model)
+        points = api.model_points(model)
         began = time.perf_counter()
         if request.get("points") is not None:
             rows = request["points"]
@@ -200,7 +199,7 @@ class GraspService:
                                points=points, generator=generator, units=request["units"])
         else:
             given = builtin_input(request["object"], points=points, generator=generator)
-        grasps, sample_seconds = sample_for(model, given, num, generator)
+        grasps, sample_seconds = api.sample_for(model, given, num, generator)
         answer = {"model": name, "hand": grasps.hand, "object": given.name, "frame": "the request's object frame (m)",
                   "joint_names": list(grasps.joint_names), "notes": list(given.notes)}
         rows = [{"rotation": grasps.rotation[i].tolist(), "translation": grasps.translation[i].tolist(),
@@ -208,9 +207,7 @@ class GraspService:
         judged = None
         if judge:
             require(given.object is not None, "judge needs a mesh or an object id; points have no mesh to simulate")
-            from equigrasp.eval.cli import judge_grasps
-
-            report = judge_grasps(grasps, given.object, preset=request["preset"], method=name)
+            report = api.judge(grasps, given.object, preset=request["preset"], method=name)
             per_grasp = report.objects[0].per_grasp
             for row, success, depth in zip(rows, per_grasp["success"], per_grasp["penetration_mm"], strict=True):
                 row["success"], row["penetration_mm"] = bool(success), float(depth)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from equigrasp.data.shards import finished_objects, load_index, read_shard
-from equigrasp.eval.diversity import joint_std, rotation_diversity_deg
+from equigrasp.metrics.diversity import joint_std, rotation_diversity_deg
 
 
 def dataset_stats(root: str | Path) -> dict:

@@ -4,9 +4,9 @@
 >>> report = evaluate(generator, object_ids, judge=shake_judge("default"), n=100)
 >>> report.write("eval_out")   # report.json, report.md, success_by_object.png, penetration_hist.png
 
-Modules: :mod:`~equigrasp.eval.judge` (verdicts, success rates), :mod:`~equigrasp.eval.contact`
-(penetration, contacts), :mod:`~equigrasp.eval.forces` (Q1, friction, wrench),
-:mod:`~equigrasp.eval.diversity`, :mod:`~equigrasp.eval.distribution` (coverage, EMD),
+Modules: :mod:`~equigrasp.eval.judge` (verdicts, success rates), :mod:`~equigrasp.metrics.contact`
+(penetration, contacts), :mod:`~equigrasp.metrics.forces` (Q1, friction, wrench),
+:mod:`~equigrasp.metrics.diversity`, :mod:`~equigrasp.eval.distribution` (coverage, EMD),
 :mod:`~equigrasp.eval.equivariance`, :mod:`~equigrasp.eval.report`, :mod:`~equigrasp.eval.evaluate`.
 """
 
@@ -16,7 +16,7 @@ from equigrasp.eval.distribution import (
     earth_movers_distance,
     pose_distance_matrix,
 )
-from equigrasp.eval.diversity import (
+from equigrasp.metrics.diversity import (
     diversity,
     joint_std,
     pca_explained_variance,
@@ -25,7 +25,7 @@ from equigrasp.eval.diversity import (
 from equigrasp.eval.equivariance import EquivarianceConfig, measure_equivariance
 from equigrasp.eval.evaluate import EvalConfig, evaluate
 from equigrasp.eval.judge import DIRECTIONS, JudgeOutcome, success_rates
-from equigrasp.eval.progress import Progress
+from equigrasp.progress import Progress
 from equigrasp.eval.report import ObjectResult, Report
 from equigrasp.eval.shake import shake_judge
 

@@ -14,10 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TextIO
 
-from equigrasp.errors import InvalidInputError
-from equigrasp.eval.evaluate import EvalConfig, evaluate
 from equigrasp.eval.report import Report, format_value
-from equigrasp.grasp import Grasp
 
 
 def summary_lines(report: Report, written: dict[str, Path]) -> Iterator[str]:
@@ -38,25 +35,6 @@ def summary_lines(report: Report, written: dict[str, Path]) -> Iterator[str]:
     yield "wrote " + ", ".join(str(p) for p in written.values())
 
 
-def default_out_dir(grasps_path: str | os.PathLike) -> Path:
-    """``eval_<grasp file stem>`` in the working directory."""
-    return Path(f"eval_{Path(grasps_path).stem}")
-
-
-def judge_grasps(grasps: Grasp, obj, *, preset: str = "default", method: str | None = None,
-                 settings: dict | None = None) -> Report:
-    """Every metric of one object's grasps, judged by the shake test ``preset`` (its friction,
-    density and mass used by the force metrics too); ``obj`` is an id, a mesh path or an ObjectModel."""
-    from equigrasp.eval.shake import shake_judge
-
-    judge = shake_judge(preset, progress=len(grasps) > 1)
-    shake = judge.config
-    config = EvalConfig(friction=shake.friction[0], object_density=shake.object_density,
-                        object_mass=shake.object_mass, progress=False)
-    return evaluate(grasps, [obj], judge=judge, n=None, config=config, method=method,
-                    settings={"preset": shake.name, **(settings or {})})
-
-
 def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = None,
                      preset: str = "default", json_out: bool = False,
                      out_dir: str | os.PathLike | None = None, *,
@@ -72,15 +50,10 @@ def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = No
 
     Bad input raises :class:`~equigrasp.errors.EquigraspError` subclasses (the CLI prints them).
     """
+    from equigrasp.api import evaluate_file
+
     stdout = sys.stdout if stdout is None else stdout
-    grasps = Grasp.load(grasps_path)
-    object_ref = object_ref if object_ref is not None else grasps.object_id
-    if object_ref is None:
-        raise InvalidInputError(f"{grasps_path} names no object (no object_id attribute); "
-                                "pass --object ID|PATH")
-    report = judge_grasps(grasps, object_ref, preset=preset, method=Path(grasps_path).name,
-                          settings={"grasps_file": str(grasps_path)})
-    written = report.write(out_dir if out_dir is not None else default_out_dir(grasps_path))
+    report, written = evaluate_file(grasps_path, object_ref, preset=preset, out_dir=out_dir)
     if json_out:
         json.dump(report.to_dict(), stdout, indent=2, allow_nan=False)
         stdout.write("\n")

@@ -32,7 +32,7 @@ from equigrasp.eval.judge import as_outcome
 from equigrasp.geometry.sim3 import Sim3
 from equigrasp.geometry.so3 import geodesic_distance, random_rotation
 from equigrasp.grasp import Grasp
-from equigrasp.methods.base import check_cloud
+from equigrasp.geometry.pointcloud import check_cloud
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,17 +15,17 @@ import numpy as np
 import torch
 
 from equigrasp.errors import InvalidInputError, require
-from equigrasp.eval.contact import (
+from equigrasp.metrics.contact import (
     CONTACT_THRESHOLD_M,
     contact_counts,
     contact_summary,
     penetration_depth,
 )
 from equigrasp.eval.distribution import PoseDistance, coverage, earth_movers_distance
-from equigrasp.eval.diversity import diversity, pca_explained_variance, pose_features
-from equigrasp.eval.forces import force_metrics
+from equigrasp.metrics.diversity import diversity, pca_explained_variance, pose_features
+from equigrasp.metrics.forces import force_metrics
 from equigrasp.eval.judge import as_outcome, merge_outcomes, success_rates
-from equigrasp.eval.progress import Progress
+from equigrasp.progress import Progress
 from equigrasp.eval.report import ObjectResult, Report
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import OracleGenerator, check_cloud
@@ -67,8 +67,8 @@ class EvalConfig:
 def resolve_objects(objects: Iterable[Any]) -> list[tuple[Any, torch.Tensor | None]]:
     """(object model, cloud or None) per entry: an id of a built-in set, a mesh path, an
     ObjectModel, or an (ObjectModel, cloud) pair."""
-    from equigrasp.demo import resolve_object
     from equigrasp.objects import ObjectModel
+    from equigrasp.objects.inputs import resolve_object
 
     resolved = []
     for entry in objects:

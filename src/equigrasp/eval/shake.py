@@ -1,4 +1,5 @@
-"""The MuJoCo shake test (:mod:`equigrasp.sim`) as a judge for :func:`equigrasp.eval.evaluate`."""
+"""The MuJoCo shake test (:mod:`equigrasp.sim`) as a judge for :func:`equigrasp.eval.evaluate`:
+judge ``shake`` of the registry (:mod:`equigrasp.eval.judges`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from equigrasp.eval.judge import JudgeOutcome
-from equigrasp.eval.progress import Progress
+from equigrasp.progress import Progress
 from equigrasp.grasp import Grasp
 
 
@@ -41,9 +42,17 @@ class ShakeJudge:
         from equigrasp.sim.config import get_preset
 
         self.config = get_preset(preset)
+        self.preset = self.config.name
         self.name = f"shake:{self.config.name}"
         self.backend, self.workers, self.address = backend, workers, address
         self.progress = progress
+
+    @property
+    def physics(self) -> dict:
+        """The friction and object mass the force metrics use: the preset's
+        (:class:`~equigrasp.eval.evaluate.EvalConfig` fields)."""
+        return {"friction": self.config.friction[0], "object_density": self.config.object_density,
+                "object_mass": self.config.object_mass}
 
     def __call__(self, grasp: Grasp, obj) -> JudgeOutcome:
         from equigrasp.sim.pool import judge_grasps

@@ -10,11 +10,23 @@ import torch
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require
 from equigrasp.geometry.so3 import check_last_dims
 
 ORIENTATIONS = ("outward", "viewpoint", "none")
 _KNN_CHUNK_ELEMENTS = 1 << 22  # query rows per chunk * N stays below this
+
+
+def check_cloud(cloud: torch.Tensor, where: str) -> torch.Tensor:
+    """Raise InvalidInputError unless ``cloud`` is a finite float (N, 3) or (N, 6) tensor, N >= 1."""
+    require(isinstance(cloud, torch.Tensor) and cloud.is_floating_point(),
+            f"{where}: cloud must be a float torch.Tensor of shape (N, 3) or (N, 6); "
+            f"got {type(cloud).__name__}")
+    require(cloud.ndim == 2 and cloud.shape[1] in (3, 6) and cloud.shape[0] >= 1,
+            f"{where}: cloud must have shape (N, 3) points or (N, 6) points + normals, "
+            f"got {tuple(cloud.shape)}")
+    require(bool(torch.isfinite(cloud).all()), f"{where}: cloud has NaN or infinite values")
+    return cloud
 
 
 def _batched(points: torch.Tensor, name: str) -> tuple[torch.Tensor, bool]:

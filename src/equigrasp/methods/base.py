@@ -22,6 +22,7 @@ import torch
 
 from equigrasp._io import atomic_write
 from equigrasp.errors import InvalidInputError, require
+from equigrasp.geometry.pointcloud import check_cloud
 from equigrasp.grasp import Grasp
 
 CONFIG_FILE = "config.json"
@@ -54,18 +55,6 @@ class GraspGenerator(Protocol):
 
     @classmethod
     def from_pretrained(cls, directory: str | os.PathLike) -> GraspGenerator: ...
-
-
-def check_cloud(cloud: torch.Tensor, where: str) -> torch.Tensor:
-    """Raise InvalidInputError unless ``cloud`` is a finite float (N, 3) or (N, 6) tensor, N >= 1."""
-    require(isinstance(cloud, torch.Tensor) and cloud.is_floating_point(),
-            f"{where}: cloud must be a float torch.Tensor of shape (N, 3) or (N, 6); "
-            f"got {type(cloud).__name__}")
-    require(cloud.ndim == 2 and cloud.shape[1] in (3, 6) and cloud.shape[0] >= 1,
-            f"{where}: cloud must have shape (N, 3) points or (N, 6) points + normals, "
-            f"got {tuple(cloud.shape)}")
-    require(bool(torch.isfinite(cloud).all()), f"{where}: cloud has NaN or infinite values")
-    return cloud
 
 
 def draw_indices(total: int, n: int, generator: torch.Generator | None) -> torch.Tensor:

@@ -165,7 +165,7 @@ class GraspEvaluator(nn.Module):
         and unit normals, object frame (m). A cloud larger than ``num_points`` is subsampled once
         with ``generator`` (the same points for every grasp; None: a generator seeded 0, so the
         scores of one cloud are reproducible)."""
-        from equigrasp.methods.base import check_cloud
+        from equigrasp.geometry.pointcloud import check_cloud
 
         cloud = check_cloud(cloud, "GraspEvaluator.score")
         require(cloud.shape[1] == 6, "GraspEvaluator.score needs a cloud with normals, (N, 6)")

@@ -94,6 +94,29 @@ def load_input(ref: str | os.PathLike | None, *, points: int, generator: torch.G
                             f"a point cloud ({', '.join(CLOUD_SUFFIXES)}) or a depth image (.png/.npy with --intrinsics)")
 
 
+def default_object_id() -> str:
+    """The default object: a bottle-sized cylinder (radius 30 mm, height 120 mm)."""
+    from equigrasp.objects import object_set
+
+    ids = object_set("primitives")
+    preferred = "primitives/cylinder_r030_h120"
+    return preferred if preferred in ids else ids[0]
+
+
+def resolve_object(object_ref):
+    """An :class:`~equigrasp.objects.ObjectModel` of an object id of a built-in set, a path to a
+    mesh file (metres), or an ObjectModel itself; None is :func:`default_object_id`."""
+    from equigrasp.objects import ObjectModel, load_object
+
+    if isinstance(object_ref, ObjectModel):
+        return object_ref
+    if object_ref is None:
+        return load_object(default_object_id())
+    if os.path.exists(object_ref):
+        return ObjectModel.from_file(object_ref)
+    return load_object(object_ref)
+
+
 def builtin_input(object_id: str | None, *, points: int, generator: torch.Generator) -> ObjectInput:
     """An :class:`ObjectInput` of a built-in object id only (never a file: for services)."""
     require(object_id is None or (isinstance(object_id, str) and not _looks_like_path(object_id)),
@@ -127,7 +150,6 @@ def _looks_like_path(ref) -> bool:
 
 
 def _builtin(ref: str | None):
-    from equigrasp.demo import default_object_id
     from equigrasp.objects import OBJECT_SETS, load_object
 
     object_id = default_object_id() if ref is None else str(ref)

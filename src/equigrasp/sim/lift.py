@@ -36,9 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
-import os
-import sys
 from dataclasses import asdict, dataclass
 
 import mujoco
@@ -48,6 +45,7 @@ import torch
 from equigrasp.errors import InvalidInputError
 from equigrasp.hands.parallel_jaw import PadGeometry, pad_geometry, require_parallel_jaw
 from equigrasp.hands.sim import WELD
+from equigrasp.parallel import parallel_map
 from equigrasp.sim.config import PRESETS, get_preset
 from equigrasp.sim.placement import check_grasp_arrays, hand_object_contacts, place
 from equigrasp.sim.pool import grasp_tasks
@@ -382,30 +380,8 @@ def lift_and_shake(grasps, obj, config: LiftConfig = LiftConfig(), *, hand=None,
     else:
         placed = np.broadcast_to(np.asarray(T_world_object, np.float64), T.shape)
     jobs = [(task[0], task[2], placed[i]) for i, task in enumerate(tasks)]
-    workers = workers or os.cpu_count() or 1
-    if workers == 1 or len(jobs) == 1:
-        test = LiftTest(lift)
-        return [test(*job) for job in jobs]
-    return _pool_map(lift, jobs, min(workers, len(jobs)))
+    return parallel_map(_lift, jobs, setup=LiftTest, setup_args=(lift,), workers=workers)
 
 
-def _pool_map(lift: LiftScene, jobs: list, workers: int) -> list[LiftResult]:
-    from concurrent.futures import ProcessPoolExecutor
-
-    context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    chunk = max(1, min(8, len(jobs) // (4 * workers)))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                             initargs=(lift,)) as pool:
-        return list(pool.map(_run_in_worker, jobs, chunksize=chunk))
-
-
-_WORKER_TEST: LiftTest | None = None  # one test per worker process, set by _init_worker
-
-
-def _init_worker(lift: LiftScene) -> None:
-    global _WORKER_TEST
-    _WORKER_TEST = LiftTest(lift)
-
-
-def _run_in_worker(job) -> LiftResult:
-    return _WORKER_TEST(*job)
+def _lift(test: LiftTest, job) -> LiftResult:
+    return test(*job)

@@ -3,34 +3,21 @@
 One call, :func:`judge_grasps`, builds the scene once in the caller, sends it once to each
 worker, and returns one :class:`~equigrasp.sim.shake.ShakeResult` per grasp, in input order.
 Verdicts do not depend on the backend or on how grasps are split among workers (every grasp
-starts from a reset of its own MjData; checked in the tests).
-
-Backends:
-
-* ``"serial"``: in this process.
-* ``"process"`` (default): a :class:`concurrent.futures.ProcessPoolExecutor`. On Linux workers
-  are forked (they inherit the scene without pickling it, and do not re-import torch, as
-  PyTorch's DataLoader does); elsewhere, or with ``start_method="spawn"``, they are spawned and
-  the scene is pickled to each once. Workers use only MuJoCo and NumPy.
-* ``"ray"``: Ray tasks (``pip install 'equigrasp[distributed]'``); ``address=None`` starts or
-  joins a local Ray instance, ``address="ray://host:10001"`` (or ``"auto"``) a cluster.
+starts from a reset of its own MjData; checked in the tests). The workers are those of
+:func:`equigrasp.parallel.parallel_map` (backends ``"serial"``, ``"process"``, the default, and
+``"ray"``); they use only MuJoCo and NumPy.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import sys
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from equigrasp.errors import InvalidInputError, MissingExtraError
+from equigrasp.errors import InvalidInputError
+from equigrasp.parallel import BACKENDS, check_backend, parallel_map
 from equigrasp.sim.scene import Scene, build_scene
 from equigrasp.sim.shake import ShakeResult, ShakeTest
-
-BACKENDS = ("serial", "process", "ray")
 
 # A grasp as the workers see it: T_object_root (4, 4), joints (K,), pregrasp (K,) | None,
 # squeeze (K,) | None, T_world_object (4, 4) | None.
@@ -83,8 +70,7 @@ def judge_grasps(grasps, obj, config="default", *, hand=None, backend: str = "pr
     Returns:
         B results in input order.
     """
-    if backend not in BACKENDS:
-        raise InvalidInputError(f"backend={backend!r}; choose one of {', '.join(BACKENDS)}")
+    check_backend(backend)
     from equigrasp.hands import get_hand
 
     scene = build_scene(hand if hand is not None else get_hand(grasps.hand), obj, config)
@@ -96,55 +82,8 @@ def judge_tasks(scene: Scene, tasks: Sequence[Task], *, backend: str = "process"
                 address: str | None = None, start_method: str | None = None,
                 progress: Callable[[int, int], None] | None = None) -> list[ShakeResult]:
     """Judge prepared :data:`Task` tuples in ``scene`` with the chosen backend (see :func:`judge_grasps`)."""
-    if backend not in BACKENDS:
-        raise InvalidInputError(f"backend={backend!r}; choose one of {', '.join(BACKENDS)}")
-    if workers is not None and workers < 1:
-        raise InvalidInputError(f"workers={workers} must be >= 1")
-    if not tasks:
-        return []
-    if backend == "ray":
-        from equigrasp.sim.ray_backend import judge_with_ray
-
-        results = judge_with_ray(scene, tasks, address=address, max_in_flight=workers)
-        if progress is not None:
-            progress(len(results), len(results))
-        return results
-    workers = workers or os.cpu_count() or 1
-    if backend == "serial" or workers == 1 or len(tasks) == 1:
-        judge = ShakeTest(scene)
-        results = []
-        for task in tasks:
-            results.append(_judge(judge, task))
-            if progress is not None:
-                progress(len(results), len(tasks))
-        return results
-    return list(_pool_map(scene, tasks, workers, start_method, progress))
-
-
-def _pool_map(scene: Scene, tasks: Sequence[Task], workers: int, start_method: str | None,
-              progress) -> Iterator[ShakeResult]:
-    method = start_method or ("fork" if sys.platform.startswith("linux") else "spawn")
-    context = multiprocessing.get_context(method)
-    workers = min(workers, len(tasks))
-    chunk = max(1, min(8, len(tasks) // (4 * workers)))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                             initargs=(scene,)) as pool:
-        for i, result in enumerate(pool.map(_judge_in_worker, tasks, chunksize=chunk)):
-            if progress is not None:
-                progress(i + 1, len(tasks))
-            yield result
-
-
-_WORKER_JUDGE: ShakeTest | None = None  # one judge per worker process, set by _init_worker
-
-
-def _init_worker(scene: Scene) -> None:
-    global _WORKER_JUDGE
-    _WORKER_JUDGE = ShakeTest(scene)
-
-
-def _judge_in_worker(task: Task) -> ShakeResult:
-    return _judge(_WORKER_JUDGE, task)
+    return parallel_map(_judge, tasks, setup=ShakeTest, setup_args=(scene,), backend=backend, workers=workers,
+                        address=address, start_method=start_method, progress=progress)
 
 
 def _judge(judge: ShakeTest, task: Task) -> ShakeResult:
@@ -154,12 +93,3 @@ def _judge(judge: ShakeTest, task: Task) -> ShakeResult:
 
 def _numpy(tensor) -> np.ndarray:
     return tensor.detach().cpu().double().numpy()
-
-
-def require_ray():
-    """Import ray, or raise MissingExtraError naming the ``distributed`` extra."""
-    try:
-        import ray
-    except ImportError:
-        raise MissingExtraError("the Ray backend needs ray: pip install 'equigrasp[distributed]'") from None
-    return ray

@@ -44,8 +44,8 @@ from equigrasp.data.synthesis.energy import (
 )
 from equigrasp.data.synthesis.optimise import synthesise
 from equigrasp.errors import InvalidInputError
-from equigrasp.eval.contact import penetration_depth
-from equigrasp.eval.forces import hand_q1
+from equigrasp.metrics.contact import penetration_depth
+from equigrasp.metrics.forces import hand_q1
 from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object

@@ -55,7 +55,7 @@ from equigrasp.data.shards import (
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.data.synthesis.selection import build_objects, select_objects  # noqa: F401 (select_objects: re-exported)
 from equigrasp.errors import EquigraspError, InvalidInputError
-from equigrasp.eval.progress import Progress
+from equigrasp.progress import Progress
 
 
 def synthesise_object(hand_name: str, object_id: str, out: str, config: SynthesisConfig | None,
@@ -400,7 +400,7 @@ def _run_pool(todo: list[tuple[str, bool]], args: tuple, workers: int, progress:
 
 def _run_ray(todo: list[tuple[str, bool]], args: tuple, address: str, workers: int | None, progress: Progress,
              out: Path, stream, failed: dict) -> None:
-    from equigrasp.sim.pool import require_ray
+    from equigrasp.parallel import require_ray
 
     ray = require_ray()
     if not ray.is_initialized():

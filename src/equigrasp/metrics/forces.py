@@ -2,7 +2,7 @@
 
 - **Q1** (Ferrari-Canny epsilon, :func:`equigrasp.physics.q1_epsilon`) of each grasp's contacts
   as the hand makes them: one contact per finger / palm group
-  (:func:`equigrasp.eval.contact.group_contacts`), friction ``mu`` cones with 8 edges, torques
+  (:func:`equigrasp.metrics.contact.group_contacts`), friction ``mu`` cones with 8 edges, torques
   about the object's volume centroid divided by the object's largest distance from it (one
   scale per object, so Q1 compares grasps of an object). Fewer than two contacts: Q1 = 0.
 - Where a grasp carries predicted ``contacts``, ``normals`` and ``forces`` (a method such as
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from equigrasp.eval.contact import CONTACT_THRESHOLD_M, group_contacts
+from equigrasp.metrics.contact import CONTACT_THRESHOLD_M, group_contacts
 from equigrasp.grasp import Grasp
 from equigrasp.physics.friction import violates_friction_cone
 from equigrasp.physics.q1 import q1_epsilon
