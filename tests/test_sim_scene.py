@@ -118,3 +118,16 @@ def test_bad_grasp_arrays_are_refused(shadow):
         judge(np.eye(4), np.zeros(22))
     with pytest.raises(InvalidInputError, match="finite"):
         judge(np.full((4, 4), np.nan), np.zeros(24))
+
+
+def test_mujoco_volume_weighs_slivers_that_a_unit_density_cannot():
+    """CoACD makes parts of a few mm^3 (shapes/357 has 43, 21 of them below MuJoCo's inertia
+    floor at 1 kg/m^3); their volume must still come back, exactly as the hull's."""
+    import trimesh
+
+    from equigrasp.sim.scene import mujoco_volume
+
+    sliver = trimesh.creation.box(extents=(0.005, 0.0006, 0.002))
+    assert mujoco_volume(sliver) == pytest.approx(sliver.volume, rel=1e-6)
+    big = trimesh.creation.box(extents=(0.1, 0.05, 0.02))
+    assert mujoco_volume(big) == pytest.approx(big.volume, rel=1e-9)

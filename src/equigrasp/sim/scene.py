@@ -143,6 +143,11 @@ def _density(parts, config: ShakeConfig) -> float:
     return config.object_mass / volume
 
 
+# mujoco_volume weighs a part at this density: at 1 kg/m^3 a sliver of a few mm^3 (CoACD makes
+# them) has an inertia below MuJoCo's mjMINVAL (1e-15) and the probe body does not compile
+_PROBE_DENSITY = 1e6
+
+
 def mujoco_volume(part) -> float:
     """Volume MuJoCo assigns to a mesh geom (it uses the convex hull of the part)."""
     spec = mujoco.MjSpec()
@@ -151,8 +156,8 @@ def mujoco_volume(part) -> float:
     mesh.userface = np.asarray(part.faces, dtype=np.int32).ravel()
     body = spec.worldbody.add_body(name="b")
     body.add_freejoint()
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="part", density=1.0)
-    return float(spec.compile().body_mass[1])
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="part", density=_PROBE_DENSITY)
+    return float(spec.compile().body_mass[1]) / _PROBE_DENSITY
 
 
 def _set_options(spec: mujoco.MjSpec, config: ShakeConfig) -> None:
