@@ -13,10 +13,10 @@ import json
 
 import torch
 
+import equigrasp
 from equigrasp.data.dataset import GraspDataset
 from equigrasp.eval.evaluate import EvalConfig, evaluate
 from equigrasp.eval.shake import shake_judge
-from equigrasp.methods.geodexgrasp import GeoDexGrasp
 
 
 def main() -> None:
@@ -31,7 +31,7 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    model = GeoDexGrasp.from_pretrained(args.model)
+    model = equigrasp.load(args.model)  # GeoDexGrasp or the coupled baseline
     dataset = GraspDataset(args.data, args.split, num_points=16, passed_only=True)
     objects = sorted(dataset.grasps_per_object())
     counts = dataset.grasps_per_object()

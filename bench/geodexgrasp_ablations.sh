@@ -36,11 +36,11 @@ for name, changes in variants.items():
 torch.manual_seed(0)
 save_encoder(SIM3Encoder(load_encoder(encoder).config), random_dir)
 PY
-train() {  # name config encoder extra...
+train() {  # name config encoder extra... (METHOD: geodexgrasp unless set)
   local name=$1 config=$2 encoder=$3; shift 3
-  equigrasp train geodexgrasp "${COMMON[@]}" --config "$config" --encoder "$encoder" --out "$RUN/$name" "$@"
+  equigrasp train "${METHOD:-geodexgrasp}" "${COMMON[@]}" --config "$config" --encoder "$encoder" --out "$RUN/$name" "$@"
 }
-train a-coupled "$RUN/configs/a-coupled.json" "$RUN/random-encoder" --augment rotation --steps-pose $((R + P)) --steps-joint "$J"
+METHOD=coupled train a-coupled "$RUN/configs/a-coupled.json" "$RUN/random-encoder" --augment rotation --steps-pose $((R + P)) --steps-joint "$J"
 train b-decoupled "$RUN/configs/b-decoupled.json" "$RUN/random-encoder" --steps-rotation "$R" --steps-pose "$P" --steps-joint "$J"
 train c-pose-features "$RUN/configs/c-pose-features.json" "$RUN/random-encoder" --steps-rotation "$R" --steps-pose "$P" --steps-joint "$J"
 train d-shape-features "$RUN/configs/d-shape-features.json" "$RUN/random-encoder" --steps-rotation "$R" --steps-pose "$P" --steps-joint "$J"

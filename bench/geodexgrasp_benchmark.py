@@ -35,6 +35,7 @@ from pathlib import Path
 
 import torch
 
+import equigrasp
 from equigrasp._io import atomic_write
 from equigrasp.data.dataset import GraspDataset
 from equigrasp.eval.equivariance import EquivarianceConfig, measure_equivariance
@@ -65,7 +66,7 @@ def parse_model(spec: str):
     """``NAME=DIR[:sampler[:steps[:refine_steps]]]`` -> (name, generator, parameters, num_points)."""
     name, _, rest = spec.partition("=")
     path, sampler, steps, refine_steps = (rest.split(":") + ["", "", ""])[:4]
-    model = GeoDexGrasp.from_pretrained(path)
+    model = equigrasp.load(path)  # GeoDexGrasp or the coupled baseline (the method registry says which)
     source = WithSampler(model, sampler or model.config.sampler, int(steps or model.config.sampler_steps))
     if refine_steps:
         source = Refined(source, dataclasses.replace(REFINE_CONFIG, iterations=int(refine_steps)))

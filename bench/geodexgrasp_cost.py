@@ -17,7 +17,8 @@ import torch
 
 from equigrasp.geometry.so3 import random_rotation
 from equigrasp.grasp import Grasp
-from equigrasp.methods.geodexgrasp import GeoDexGrasp, GeoDexGraspConfig
+from equigrasp.methods.coupled import CoupledDiffusion
+from equigrasp.methods.geodexgrasp import GeoDexGrasp
 from equigrasp.objects import load_object
 
 
@@ -42,8 +43,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    config = GeoDexGraspConfig.from_dict(json.load(open(args.config)) if args.config else {})
-    model = GeoDexGrasp(config)
+    fields = json.load(open(args.config)) if args.config else {}
+    model_class = CoupledDiffusion if fields.get("coupled") else GeoDexGrasp  # the coupled baseline's configs say so
+    config = model_class.config_class.from_dict(fields)
+    model = model_class(config)
     hand = model.hand
     g = torch.Generator().manual_seed(0)
     points, normals = load_object("primitives/cylinder_r030_h120").sample_surface(config.num_points, generator=g)
@@ -68,7 +71,7 @@ def main() -> None:
         loss.backward()
 
     for stage in ("rotation", "pose", "joint"):
-        if stage == "rotation" and config.coupled:
+        if stage not in model.stages:
             continue
         report[f"seconds_per_step_{stage}"] = timed(lambda s=stage: step(s), args.repeat)
     with torch.no_grad():

@@ -8,7 +8,7 @@
 set -euo pipefail
 RUN=${1:-runs/coupled-shadow}
 ENCODER=${2:-runs/geodexgrasp-shadow/encoder}
-torchrun --standalone --nproc_per_node 2 -m equigrasp.cli train geodexgrasp --data datasets/shadow-v1 \
+torchrun --standalone --nproc_per_node 2 -m equigrasp.cli train coupled --data datasets/shadow-v1 \
   --encoder "$ENCODER" --config bench/configs/geodexgrasp-shadow-coupled.json --out "$RUN" --augment rotation \
   --steps-pose 3600 --steps-joint 300 --batch-size 16 \
   --lr-gamma 0.5 --lr-step 1000 --weight-decay 1e-5 --threads 1 --checkpoint-every 100 --log-every 50

@@ -30,9 +30,7 @@ LAYERS = (
     ("pretrained",),
     ("api",),
 )
-SURFACES = ("", "cli", "cli_sample", "cli_train", "cli_view", "demo", "service", "service_schema", "viz")
-CLI_UNITS = ("cli", "cli_sample", "cli_train", "cli_view")
-CLI_MODULES = ("equigrasp.eval.cli",)  # a CLI adapter still inside its layer's folder
+SURFACES = ("", "cli", "demo", "service", "service_schema", "viz")
 RANK = {unit: rank for rank, units in enumerate(LAYERS) for unit in units} | {unit: len(LAYERS) for unit in SURFACES}
 
 
@@ -70,14 +68,13 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
 
 
 def unit(module: str) -> str:
-    """The top-level unit of a module: ``equigrasp.sim.pool`` -> ``sim``, the package itself -> ``""``;
-    a CLI module counts as the ``cli`` surface wherever it is."""
+    """The top-level unit of a module: ``equigrasp.sim.pool`` -> ``sim``, the package itself -> ``""``."""
     parts = module.split(".")
-    return "cli" if module in CLI_MODULES else parts[1] if len(parts) > 1 else ""
+    return parts[1] if len(parts) > 1 else ""
 
 
 def is_cli(module: str) -> bool:
-    return unit(module) in CLI_UNITS
+    return unit(module) == "cli"
 
 
 GRAPH = {name: imports(name, path, modules()) - {name} for name, path in modules().items()}

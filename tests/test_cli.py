@@ -103,7 +103,7 @@ def test_demo_samples_judges_and_writes_its_files(tmp_path, capsys):
     with Image.open(tmp_path / "best.png") as image:
         assert image.size[0] > 800 and len(image.convert("RGB").getcolors(maxcolors=1 << 20)) > 50
     assert not list(tmp_path.glob(".*")), "temporary files left behind"
-    from equigrasp.cli_view import file_results
+    from equigrasp.cli.view import file_results
 
     assert file_results(tmp_path / "grasps.h5", None)["success"] == report["objects"][0]["per_grasp"]["success"]
 

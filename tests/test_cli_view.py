@@ -11,7 +11,7 @@ import pytest
 from test_data_dataset import random_grasps
 
 from equigrasp.cli import main
-from equigrasp.cli_view import file_results
+from equigrasp.cli.view import file_results
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object
 

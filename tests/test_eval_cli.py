@@ -12,7 +12,7 @@ import torch
 from test_eval_report import FacingGenerator
 
 from equigrasp.errors import InvalidInputError
-from equigrasp.eval.cli import run_eval_command
+from equigrasp.cli.eval import run_eval_command
 from equigrasp.eval.shake import outcome_from_shake, shake_judge
 from equigrasp.objects import load_object
 

@@ -14,6 +14,7 @@ from equigrasp.data.dataset import GraspDataset, collate_grasps
 from equigrasp.errors import InvalidInputError
 from equigrasp.eval.equivariance import EquivarianceConfig, measure_equivariance
 from equigrasp.methods.base import GraspGenerator
+from equigrasp.methods.coupled import CoupledConfig, CoupledDiffusion
 from equigrasp.methods.geodexgrasp import GeoDexGrasp, GeoDexGraspConfig
 from equigrasp.methods.geodexgrasp.train import (
     load_encoder,
@@ -58,8 +59,10 @@ def cloud_of(data):
     return torch.cat([batch["points"][0], batch["normals"][0]], dim=1)
 
 
-def fitted(data, **changes) -> GeoDexGrasp:
-    model = GeoDexGrasp(tiny(**changes))
+def fitted(data, coupled: bool = False, **changes) -> GeoDexGrasp:
+    """A tiny GeoDexGrasp (``coupled``: the coupled baseline, :mod:`equigrasp.methods.coupled`) with
+    its normaliser fitted."""
+    model = CoupledDiffusion(CoupledConfig.from_dict(TINY | changes)) if coupled else GeoDexGrasp(tiny(**changes))
     batch = batch_of(data, "joint")
     model.fit_normalizer(batch["points"], batch["grasp"])
     return model

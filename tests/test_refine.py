@@ -123,6 +123,8 @@ def test_refine_lowers_the_energy_against_the_cloud_and_is_deterministic():
 
 
 def test_refined_wraps_a_generator():
+    from equigrasp.methods.base import GraspGenerator, GraspSampler
+
     hand = get_hand("shadow")
     start = start_grasps(hand, n=4)
     wrapped = Refined(OracleGenerator(start), CONFIG, hand="shadow")
@@ -131,8 +133,7 @@ def test_refined_wraps_a_generator():
     assert len(out) == 4 and not torch.equal(out.translation, start.translation)
     with pytest.raises(InvalidInputError, match="pass hand="):
         Refined(OracleGenerator(start))
-    with pytest.raises(InvalidInputError, match="not weights"):
-        wrapped.save_pretrained("x")
+    assert isinstance(wrapped, GraspSampler) and not isinstance(wrapped, GraspGenerator)  # nothing to save
 
 
 def test_energy_scores_are_minus_the_starting_energy_and_rank_hovering_hands_last():

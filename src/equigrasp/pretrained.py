@@ -4,8 +4,10 @@
 >>> model = eg.load("geodexgrasp-shadow")        # shipped with the package
 >>> model = eg.load("runs/gdg/model")            # a folder written by save_pretrained
 
-A saved folder's ``config.json`` names its method; :data:`METHODS` maps that name to the class
-whose ``from_pretrained`` rebuilds it. Shipped models live in ``equigrasp/pretrained_models/<name>/``.
+A saved folder's ``config.json`` names its method; the method registry
+(:mod:`equigrasp.methods.registry`) gives the class whose ``from_pretrained`` rebuilds it. Shipped
+models live in ``equigrasp/pretrained_models/<name>/``; the defaults the CLI, the service and the
+demo use are :data:`DEFAULT_METHOD`, :data:`DEFAULT_HAND` and :data:`DEFAULT_MODEL`.
 """
 
 from __future__ import annotations
@@ -21,13 +23,6 @@ SHIPPED_DIR = Path(__file__).parent / "pretrained_models"
 DEFAULT_METHOD = "geodexgrasp"
 DEFAULT_HAND = "shadow"
 DEFAULT_MODEL = f"{DEFAULT_METHOD}-{DEFAULT_HAND}"
-
-
-def _methods() -> dict:
-    from equigrasp.methods.base import OracleGenerator
-    from equigrasp.methods.geodexgrasp import GeoDexGrasp
-
-    return {"geodexgrasp": GeoDexGrasp, "oracle": OracleGenerator}
 
 
 def shipped_models() -> tuple[str, ...]:
@@ -74,27 +69,32 @@ def _shipped() -> dict[str, object]:
 
 def load(name_or_path: str | os.PathLike):
     """A :class:`~equigrasp.methods.base.GraspGenerator` from a shipped model name or a saved folder."""
-    from equigrasp.models.evaluator import METHOD as EVALUATOR
-
-    path, config, method = _resolve(name_or_path)
-    methods = _methods()
-    if method == EVALUATOR:
+    path, spec = _method_of(name_or_path)
+    if spec.kind == "evaluator":
         raise InvalidInputError(f"{path} is a grasp evaluator, not a grasp generator; load it with "
                                 "equigrasp.load_evaluator (CLI: sample --rank evaluator --evaluator PATH)")
-    if method not in methods:
-        raise UnknownNameError(f"{config} is for method {method!r}; known methods: {', '.join(sorted(methods))}")
-    return methods[method].from_pretrained(path)
+    return spec.model.from_pretrained(path)
 
 
 def load_evaluator(name_or_path: str | os.PathLike):
     """A :class:`~equigrasp.models.evaluator.GraspEvaluator` from a shipped name (``evaluator-shadow``)
     or a saved folder."""
-    from equigrasp.models.evaluator import METHOD, GraspEvaluator
+    path, spec = _method_of(name_or_path)
+    if spec.kind != "evaluator":
+        raise InvalidInputError(f"{path} holds a {spec.name!r} model, not a grasp evaluator")
+    return spec.model.from_pretrained(path)
 
-    path, config, method = _resolve(name_or_path)
-    if method != METHOD:
-        raise InvalidInputError(f"{path} holds a {method!r} model, not a grasp evaluator")
-    return GraspEvaluator.from_pretrained(path)
+
+def _method_of(name_or_path: str | os.PathLike):
+    """(folder, the registered method that loads it) of a shipped name or a saved folder."""
+    from equigrasp.methods.registry import method_for, method_names
+
+    path, config, saved = _resolve(name_or_path)
+    spec = method_for(saved)
+    if spec is None:
+        raise UnknownNameError(f"{config} is for method {saved.get('method')!r}; known methods: "
+                               f"{', '.join(method_names())}")
+    return path, spec
 
 
 def shipped_evaluator(hand: str) -> str | None:
@@ -103,8 +103,8 @@ def shipped_evaluator(hand: str) -> str | None:
     return name if name in shipped_evaluators() else None
 
 
-def _resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path, object]:
-    """(folder, its config.json, the method it names) of a shipped name or a saved folder."""
+def _resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path, dict]:
+    """(folder, its config.json, the document it holds) of a shipped name or a saved folder."""
     path = Path(name_or_path)
     if not path.is_dir():
         shipped = tuple(_shipped())
@@ -117,7 +117,8 @@ def _resolve(name_or_path: str | os.PathLike) -> tuple[Path, Path, object]:
     if not config.is_file():
         raise InvalidInputError(f"{path} has no {CONFIG_FILE}; it is not a saved model folder")
     try:
-        method = json.loads(config.read_text()).get("method")
+        saved = json.loads(config.read_text())
+        saved.get("method")
     except (json.JSONDecodeError, AttributeError, UnicodeDecodeError) as exc:
         raise InvalidInputError(f"{config} is not a valid model config ({exc})") from None
-    return path, config, method
+    return path, config, saved

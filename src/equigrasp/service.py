@@ -165,6 +165,7 @@ class GraspService:
     def grasps(self, request: dict) -> dict:
         """The answer to one ``POST /v1/grasps`` body (already schema-checked)."""
         from equigrasp import api
+        from equigrasp.methods.registry import get_method
         from equigrasp.pretrained import default_model
         from equigrasp.objects.inputs import builtin_input, cloud_input, mesh_from_arrays, mesh_input
 
@@ -177,7 +178,7 @@ class GraspService:
         require(len(given_kinds) == 1, "give exactly one of points, mesh or object, got "
                                        f"{', '.join(given_kinds) or 'none'}")
         hand = request.get("hand")
-        name = request.get("model") or default_model(request["method"], hand)
+        name = request.get("model") or default_model(get_method(request["method"]).name, hand)
         model = self.model(name)
         api.check_hand(model, hand, name)
         generator = torch.Generator().manual_seed(request["seed"])
@@ -207,11 +208,11 @@ class GraspService:
         judged = None
         if judge:
             require(given.object is not None, "judge needs a mesh or an object id; points have no mesh to simulate")
-            report = api.judge(grasps, given.object, preset=request["preset"], method=name)
+            report = api.judge(grasps, given.object, preset=request["preset"], by=request["judge_name"], method=name)
             per_grasp = report.objects[0].per_grasp
             for row, success, depth in zip(rows, per_grasp["success"], per_grasp["penetration_mm"], strict=True):
                 row["success"], row["penetration_mm"] = bool(success), float(depth)
-            judged = {"preset": request["preset"], "success_rate": report.summary["success_rate"],
+            judged = {"judge": request["judge_name"], "preset": request["preset"], "success_rate": report.summary["success_rate"],
                       "penetration_mean_mm": report.summary["penetration_mean_mm"]}
         answer |= {"grasps": rows, "judge": judged,
                    "seconds": {"sample": round(sample_seconds, 4), "total": round(time.perf_counter() - began, 4)}}

@@ -5,6 +5,8 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
+from equigrasp.pretrained import DEFAULT_METHOD
+
 
 class Mesh(BaseModel):
     vertices: list[list[float]] = Field(description="(V, 3) vertex positions, in `units`")
@@ -17,11 +19,13 @@ class GraspRequest(BaseModel):
     object: str | None = Field(None, description="a built-in object id, e.g. primitives/sphere_r040")
     units: Literal["auto", "m", "cm", "mm"] = Field("auto", description="auto reads > 2 m across as mm")
     hand: str | None = Field(None, description="the hand; default: the model's (shadow for the shipped default)")
-    method: str = "geodexgrasp"
+    method: str = Field(DEFAULT_METHOD, description="a registered method whose shipped model to use when no model is named")
     model: str | None = Field(None, description="a served model name (GET /v1/models); default <method>-<hand>")
     num: int = Field(64, ge=1, description="grasps; the server sets the most it takes (GET /health, 400 beyond)")
     seed: int = Field(0, ge=0, lt=2**63, description="the same body and seed give the same grasps")
     judge: bool = Field(False, description="run the MuJoCo shake test (mesh or object only)")
+    judge_name: str = Field("shake", description="the judge that runs: shake (the shake test) or lift (the lift "
+                                                 "test of parallel-jaw grasps)")
     preset: Literal["default", "dexgraspbench"] = "default"
 
 

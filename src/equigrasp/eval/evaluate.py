@@ -193,7 +193,7 @@ def evaluate(source, objects: Iterable[Any], *, judge=None, n: int | None = 100,
     """Evaluate a grasp generator, or given grasp sets, on ``objects``.
 
     Args:
-        source: a GraspGenerator (sampled ``n`` times per object from a cloud of the object),
+        source: a GraspSampler (sampled ``n`` times per object from a cloud of the object),
             a mapping object id -> Grasp, or one Grasp (for a single object). Given sets are
             judged whole when ``n`` is None, else ``n`` grasps are drawn from them (the oracle row).
         objects: object ids, mesh paths, ObjectModels or (ObjectModel, cloud) pairs; clouds

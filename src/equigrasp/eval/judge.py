@@ -2,7 +2,8 @@
 
 A judge is any callable ``judge(grasp, obj) -> JudgeOutcome`` (or a (B,) boolean array, taken
 as the overall verdict): the MuJoCo shake test of :mod:`equigrasp.sim` is one; tests use tiny
-analytic judges. Direction names follow the shake test: ``+x, -x, +y, -y, +z, -z``.
+analytic judges. Direction names are the shake test's (:data:`equigrasp.sim.config.DIRECTIONS`):
+``+x, -x, +y, -y, +z, -z``.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from equigrasp.errors import require
+from equigrasp.sim.config import DIRECTIONS as PUSHES
 
-DIRECTIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
+DIRECTIONS = tuple(name for name, _ in PUSHES)  # the shake test's direction names
 
 
 @dataclasses.dataclass(frozen=True)

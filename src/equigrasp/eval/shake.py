@@ -7,16 +7,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from equigrasp.eval.judge import JudgeOutcome
+from equigrasp.eval.judge import DIRECTIONS, JudgeOutcome
 from equigrasp.progress import Progress
 from equigrasp.grasp import Grasp
 
 
 def outcome_from_shake(results: Sequence) -> JudgeOutcome:
     """A :class:`JudgeOutcome` from B :class:`equigrasp.sim.ShakeResult` (rotation in deg)."""
-    from equigrasp.sim.config import DIRECTIONS
-
-    names = tuple(name for name, _ in DIRECTIONS)
+    names = DIRECTIONS
     count = len(results)
     return JudgeOutcome(
         success=np.array([r.success for r in results], dtype=bool),

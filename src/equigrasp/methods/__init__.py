@@ -3,9 +3,10 @@ baseline that returns known grasps (the oracle row of a benchmark)."""
 
 from equigrasp.methods.base import (
     GraspGenerator,
+    GraspSampler,
     OracleGenerator,
     check_cloud,
     draw_indices,
 )
 
-__all__ = ["GraspGenerator", "OracleGenerator", "check_cloud", "draw_indices"]
+__all__ = ["GraspGenerator", "GraspSampler", "OracleGenerator", "check_cloud", "draw_indices"]

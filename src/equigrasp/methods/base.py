@@ -1,6 +1,7 @@
 """The contract every grasp method satisfies, and the oracle baseline that returns known grasps.
 
-A method is a :class:`GraspGenerator`. Anything that evaluates, serves or benchmarks takes one,
+A method is a :class:`GraspGenerator`. Anything that evaluates, serves or benchmarks takes a
+:class:`GraspSampler` (what only samples: every generator, the synthesiser, a refined generator),
 so every method is measured the same way (``equigrasp.eval.evaluate``). The protocol is
 structural (:class:`typing.Protocol`): a class satisfies it by having these members, without
 inheriting from anything; ``isinstance(obj, GraspGenerator)`` checks the members' presence.
@@ -29,27 +30,38 @@ CONFIG_FILE = "config.json"
 
 
 @runtime_checkable
-class GraspGenerator(Protocol):
-    """A grasp method: trainable, samplable, and saved as safetensors + JSON config.
+class GraspSampler(Protocol):
+    """Anything that samples grasps for a cloud: what evaluation, serving and benchmarks take.
 
     Members:
-        loss(batch) -> (loss, logs): the training loss of one batch (a scalar tensor with a
-            graph) and named float terms to log (``{"loss/contact": 0.12, ...}``). ``batch`` is
-            whatever the method's data loader yields (a mapping of tensors).
         sample(cloud, n, *, generator) -> Grasp: ``n`` grasps for the object seen as ``cloud``
             ((N, 3) points or (N, 6) points + normals, object frame, m). Every random draw uses
             ``generator`` (a :class:`torch.Generator`), so the same generator state gives the
             same grasps. An equivariant method returns, for a transformed cloud and the same
             generator state, the same grasps transformed (``equigrasp.eval.equivariance``
             measures this).
+
+    Sample-only generators (the synthesiser, :class:`~equigrasp.methods.refine.Refined`) are this
+    and no more.
+    """
+
+    def sample(self, cloud: torch.Tensor, n: int, *, generator: torch.Generator | None) -> Grasp: ...
+
+
+@runtime_checkable
+class GraspGenerator(GraspSampler, Protocol):
+    """A grasp method: a :class:`GraspSampler` that is trained and saved as safetensors + JSON config.
+
+    Members (besides ``sample``):
+        loss(batch) -> (loss, logs): the training loss of one batch (a scalar tensor with a
+            graph) and named float terms to log (``{"loss/contact": 0.12, ...}``). ``batch`` is
+            whatever the method's data loader yields (a mapping of tensors).
         save_pretrained(directory): write weights (safetensors) and the constructor arguments
             (JSON) into ``directory``.
         from_pretrained(directory) (classmethod): rebuild exactly what ``save_pretrained`` wrote.
     """
 
     def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]: ...
-
-    def sample(self, cloud: torch.Tensor, n: int, *, generator: torch.Generator | None) -> Grasp: ...
 
     def save_pretrained(self, directory: str | os.PathLike) -> Path: ...
 

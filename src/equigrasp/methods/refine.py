@@ -18,17 +18,13 @@ rotations.
 from __future__ import annotations
 
 import dataclasses
-import os
-from collections.abc import Mapping
-from pathlib import Path
-from typing import Any
 
 import torch
 
 from equigrasp.data.synthesis.config import SYNTHESIS_PRESETS, SynthesisConfig
 from equigrasp.data.synthesis.energy import SynthesisProblem
 from equigrasp.data.synthesis.optimise import initial_state, synthesise
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import require
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import check_cloud
 from equigrasp.methods.synthesis import result_grasps
@@ -89,7 +85,8 @@ def energy_scores(grasps: Grasp, cloud: torch.Tensor, hand, config: SynthesisCon
 
 
 class Refined:
-    """A :class:`~equigrasp.methods.base.GraspGenerator` whose samples are refined (:func:`refine`).
+    """A :class:`~equigrasp.methods.base.GraspSampler` whose samples are refined (:func:`refine`): save
+    and load the wrapped generator; refinement is a sampling option, not weights.
 
     Args:
         generator: the wrapped generator (e.g. a trained GeoDexGrasp).
@@ -114,15 +111,3 @@ class Refined:
         generator = torch.Generator().manual_seed(0) if generator is None else generator
         grasps = self.generator.sample(cloud, n, generator=generator)
         return refine(grasps, cloud, self.hand, self.config, generator=generator)
-
-    def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
-        """The wrapped generator's loss (refinement has nothing to train)."""
-        return self.generator.loss(batch)
-
-    def save_pretrained(self, directory: str | os.PathLike) -> Path:
-        raise InvalidInputError("save the wrapped generator (Refined(...).generator.save_pretrained); "
-                                "refinement is a sampling option, not weights")
-
-    @classmethod
-    def from_pretrained(cls, directory: str | os.PathLike) -> Refined:
-        raise InvalidInputError("load the generator and wrap it: Refined(equigrasp.load(...))")

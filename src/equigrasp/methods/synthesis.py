@@ -1,4 +1,4 @@
-"""The optimisation-based synthesiser as a :class:`~equigrasp.methods.base.GraspGenerator`: what a
+"""The optimisation-based synthesiser as a :class:`~equigrasp.methods.base.GraspSampler`: what a
 user gets without learning, and the benchmark row "synthesiser at a matched time budget".
 
 It optimises against the object's exact signed distance, so it is built for one object (like
@@ -11,17 +11,13 @@ model's sampling time compares the two at equal cost.
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
-from collections.abc import Mapping
-from pathlib import Path
-from typing import Any
 
 import torch
 
 from equigrasp.data.synthesis.config import SynthesisConfig, synthesis_preset
 from equigrasp.data.synthesis.optimise import synthesise
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import require
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import check_cloud
 
@@ -73,15 +69,3 @@ class SynthesisGenerator:
         config = dataclasses.replace(self.config, batch_size=n, iterations=self.last_iterations)
         result = synthesise(self.hand, self.obj, config, generator=generator)
         return result_grasps(self.hand, result, getattr(self.obj, "name", None))
-
-    def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
-        """Zero: nothing to train."""
-        return torch.zeros(()), {}
-
-    def save_pretrained(self, directory: str | os.PathLike) -> Path:
-        raise InvalidInputError("SynthesisGenerator has no weights to save; it is built from a hand, "
-                                "an object and a SynthesisConfig")
-
-    @classmethod
-    def from_pretrained(cls, directory: str | os.PathLike) -> SynthesisGenerator:
-        raise InvalidInputError("SynthesisGenerator has no saved form; build it with SynthesisGenerator(hand, obj)")

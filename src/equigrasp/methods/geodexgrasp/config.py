@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from equigrasp.errors import require
 from equigrasp.models.denoiser import DenoiserConfig
+from equigrasp.models.diffusion import sampler_names
 from equigrasp.models.diffusion.schedule import PREDICTIONS, TIMESTEP_SPACINGS, NoiseSchedule
 from equigrasp.models.ipdf import IPDFConfig
 from equigrasp.models.point_encoder import PointEncoderConfig
 from equigrasp.models.sim3 import Sim3EncoderConfig
 from equigrasp.models.vn_denoiser import VNDenoiserConfig
 
-SAMPLERS = ("dpmsolver++", "ddim", "ddpm")
 STAGE3 = ("points", "vn")
 DIRECTIONS = ("learned", "external", "none")
 NUM_DIRECTIONS = 3  # Theta_d: three interaction directions (appendix eq. 14)
@@ -39,8 +39,6 @@ class GeoDexGraspConfig:
         num_points: points of the cloud the SIM(3) encoder sees (Table 7: 2048).
         denoiser_points: the random subset of it that stage 3 sees (drawn once per cloud from the
             generator), canonicalised by each sampled wrist rotation.
-        coupled: the ablation baseline (paper row a, DexGraspAnything-style): no IPDF; one
-            Euclidean diffusion over (6D rotation, translation, joints) in the object frame.
         directions: Theta_d: "learned" (three VN directions trained on the grasps' wrist axes),
             "external" (a PointSO-style model attached at run time, :mod:`equigrasp.models.directions`)
             or "none".
@@ -83,7 +81,6 @@ class GeoDexGraspConfig:
     hand: str = "shadow"
     num_points: int = 2048
     denoiser_points: int = 512
-    coupled: bool = False
     directions: str = "learned"
     encoder: Sim3EncoderConfig = field(default_factory=Sim3EncoderConfig)
     ipdf: dict = field(default_factory=dict)
@@ -116,7 +113,7 @@ class GeoDexGraspConfig:
         from equigrasp.hands import hand_names
 
         require(self.hand in hand_names(), f"unknown hand {self.hand!r}; hands: {', '.join(hand_names())}")
-        require(self.sampler in SAMPLERS, f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        require(self.sampler in sampler_names(), f"sampler must be one of {sampler_names()}, got {self.sampler!r}")
         require(self.stage3 in STAGE3, f"stage3 must be one of {STAGE3}, got {self.stage3!r}")
         require(self.directions in DIRECTIONS, f"directions must be one of {DIRECTIONS}, got {self.directions!r}")
         require(self.sampler_order in (1, 2), f"sampler_order must be 1 or 2, got {self.sampler_order!r}")
@@ -134,7 +131,7 @@ class GeoDexGraspConfig:
         for name in ("weight_rotation", "weight_directions", "weight_noise", "weight_contact",
                      "weight_penetration", "guidance_scale"):
             require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("coupled", "condition_rotation", "condition_shape"):
+        for name in ("condition_rotation", "condition_shape"):
             require(isinstance(getattr(self, name), bool), f"{name} must be true or false, got {getattr(self, name)!r}")
         require(self.condition_rotation or self.directions == "none",
                 "condition_rotation=False ignores the directions: set directions='none'")
@@ -154,8 +151,8 @@ class GeoDexGraspConfig:
 
     @property
     def pose_dim(self) -> int:
-        """Size of the diffused vector: 3 + K (decoupled) or 6 + 3 + K (coupled)."""
-        return (9 if self.coupled else 3) + self.dof
+        """Size of the diffused vector: 3 + K (canonical translation and joints)."""
+        return 3 + self.dof
 
     @property
     def num_vectors(self) -> int:
@@ -175,15 +172,25 @@ class GeoDexGraspConfig:
             fields["encoder"] = PointEncoderConfig(**fields["encoder"])
         return DenoiserConfig(pose_dim=self.pose_dim, cond_dim=self.encoder.dim, **fields)
 
+    coupled: ClassVar[bool] = False  # the coupled baseline's config (a subclass) says True
+    label: ClassVar[str] = "GeoDexGrasp"
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready; :meth:`from_dict` rebuilds an equal config."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GeoDexGraspConfig:
+        """The config of a dict of fields (a saved one, or a ``--config`` file). ``coupled``, a field
+        before the coupled baseline had its own method, is read as that method's marker: false is
+        dropped, true refused here (:mod:`equigrasp.methods.coupled` reads those configs)."""
+        data = dict(data)
+        if data.pop("coupled", False):
+            require(cls.coupled, "this is a config of the coupled baseline (coupled: true), which is its own method "
+                                 "now: `equigrasp train coupled`, equigrasp.methods.coupled.CoupledDiffusion")
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
-        require(not unknown, f"unknown GeoDexGrasp config fields {unknown}; known: {sorted(known)}")
+        require(not unknown, f"unknown {cls.label} config fields {unknown}; known: {sorted(known)}")
         return cls(**data)
 
     def replace(self, **changes) -> GeoDexGraspConfig:

@@ -9,9 +9,10 @@ fitted on the training grasps. Because c and the IPDF samples are equivariant an
 only canonical quantities, ``sample(Q X + tau)`` returns exactly Q-moved grasps for the same
 generator state (tested with :mod:`equigrasp.eval.equivariance`).
 
-The coupled variant (``config.coupled``) replaces both stages with one Euclidean diffusion over
-``(6D rotation, t - c, theta)`` conditioned on the centred, uncanonicalised cloud: the paper's
-ablation row a and the DexGraspAnything-style baseline, on the same denoiser code.
+The coupled baseline (:mod:`equigrasp.methods.coupled`) is a subclass that replaces both stages
+with one Euclidean diffusion over ``(6D rotation, t - c, theta)``: it overrides the few methods
+below that say what is diffused in which frame (:meth:`GeoDexGrasp.canonical`,
+:meth:`~GeoDexGrasp.pose_vector`, :meth:`~GeoDexGrasp.split_pose`, ...).
 
 Training stages (``batch["stage"]``): ``"rotation"`` (IPDF NLL + directions), ``"pose"``
 (noise + contact + penetration), ``"joint"`` (both; the paper's fine-tuning).
@@ -30,17 +31,12 @@ from safetensors.torch import load_file, save_file
 
 from equigrasp._io import atomic_path, atomic_write
 from equigrasp.errors import InvalidInputError, require
-from equigrasp.geometry.so3 import matrix_to_rot6d, orthonormality, rot6d_to_matrix
+from equigrasp.geometry.so3 import orthonormality
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import CONFIG_FILE, check_cloud
 from equigrasp.methods.geodexgrasp.config import GeoDexGraspConfig
 from equigrasp.models.denoiser import PoseDenoiser
-from equigrasp.models.diffusion import (
-    DDIMSampler,
-    DDPMSampler,
-    DPMSolverPlusPlus,
-    sample_loop,
-)
+from equigrasp.models.diffusion import make_sampler, sample_loop
 from equigrasp.models.directions import DirectionExtractor
 from equigrasp.models.ipdf import EquivariantIPDF
 from equigrasp.models.normalizer import Normalizer
@@ -65,11 +61,17 @@ class GeoDexGrasp(torch.nn.Module):
         config: a :class:`GeoDexGraspConfig` (or its dict); None: the defaults (ShadowHand).
     """
 
+    method = METHOD  # the "method" of the saved config.json
+    config_class = GeoDexGraspConfig
+    stages = STAGES  # what it trains, in order (the coupled baseline has no rotation stage)
+
     def __init__(self, config: GeoDexGraspConfig | Mapping | None = None):
         super().__init__()
         if isinstance(config, Mapping):
-            config = GeoDexGraspConfig.from_dict(dict(config))
-        self.config = cfg = GeoDexGraspConfig() if config is None else config
+            config = self.config_class.from_dict(dict(config))
+        self.config = cfg = self.config_class() if config is None else config
+        require(isinstance(cfg, self.config_class),
+                f"{type(self).__name__} takes a {self.config_class.__name__}, got {type(cfg).__name__}")
         from equigrasp.hands import get_hand
 
         self.hand = get_hand(cfg.hand)
@@ -77,7 +79,7 @@ class GeoDexGrasp(torch.nn.Module):
             torch.manual_seed(cfg.seed)
             self.encoder = SIM3Encoder(cfg.encoder)
             self.direction_head = VNLinear(cfg.encoder.dim, 3) if cfg.directions == "learned" else None
-            self.ipdf = None if cfg.coupled else EquivariantIPDF(cfg.ipdf_config)
+            self.ipdf = EquivariantIPDF(cfg.ipdf_config) if "rotation" in self.stages else None
         if cfg.stage3 == "vn":
             self.denoiser = VNPoseDenoiser(cfg.denoiser_config, seed=cfg.seed)
         else:
@@ -134,10 +136,11 @@ class GeoDexGrasp(torch.nn.Module):
                   rotation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Points (Bc, N, 3) -> ``R^T (x - c)`` (B, N, 3) for rotations (B, 3, 3) (Bc = B or 1)."""
         centred = points - features.centroid[:, None, :]
-        if self.config.coupled:
-            return centred.expand(rotation.shape[0], -1, -1), None if normals is None else normals.expand(
-                rotation.shape[0], -1, -1)
         return centred @ rotation, None if normals is None else normals @ rotation
+
+    def stage3_frame(self, rotation: torch.Tensor | None, n: int) -> torch.Tensor:
+        """(n, 3, 3) the frame the VN stage 3 attends in: each sample's wrist rotation."""
+        return rotation
 
     def shape_condition(self, features: Sim3Features) -> tuple[torch.Tensor, torch.Tensor]:
         """Stage 3's FiLM inputs (Theta_i (B, C), Theta_s (B,)); zeros and 1 m when ``condition_shape`` is off."""
@@ -148,19 +151,23 @@ class GeoDexGrasp(torch.nn.Module):
     # ------------------------------------------------------------------ pose vectors
     def pose_vector(self, grasp_rotation: torch.Tensor, translation: torch.Tensor, joints: torch.Tensor,
                     centroid: torch.Tensor) -> torch.Tensor:
-        """(B, P) unnormalised h: (t_hat, theta), or (6D rotation, t - c, theta) when coupled."""
-        centred = translation - centroid
-        if self.config.coupled:
-            return torch.cat([matrix_to_rot6d(grasp_rotation), centred, joints], dim=-1)
-        t_hat = (centred[:, None, :] @ grasp_rotation)[:, 0]  # R^T (t - c)
+        """(B, P) unnormalised h: (t_hat, theta) with t_hat = R^T (t - c)."""
+        t_hat = ((translation - centroid)[:, None, :] @ grasp_rotation)[:, 0]  # R^T (t - c)
         return torch.cat([t_hat, joints], dim=-1)
 
     def split_pose(self, h: torch.Tensor, rotation: torch.Tensor | None
                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(rotation, canonical translation, joints) of an unnormalised h (decoupled: rotation given)."""
-        if self.config.coupled:
-            return rot6d_to_matrix(h[:, :6]), h[:, 6:9], h[:, 9:]
+        """(rotation, canonical translation, joints) of an unnormalised h (the rotation is given)."""
         return rotation, h[:, :3], h[:, 3:]
+
+    def object_translation(self, rotation: torch.Tensor, t_hat: torch.Tensor, centroid: torch.Tensor) -> torch.Tensor:
+        """(B, 3) wrist positions in the object frame from canonical ones: ``c + R t_hat``."""
+        return centroid + (rotation @ t_hat[:, :, None])[:, :, 0]
+
+    def hand_rotation(self, rotation: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """(B, 3, 3) the wrist rotation of poses ``h`` in the frame of the cloud stage 3 sees:
+        the canonical frame, where the wrist is R = I."""
+        return torch.eye(3, dtype=h.dtype).expand(h.shape[0], 3, 3)
 
     # ------------------------------------------------------------------ losses
     def loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
@@ -169,7 +176,7 @@ class GeoDexGrasp(torch.nn.Module):
         :class:`Sim3Features` of the batch's clouds from a frozen encoder)."""
         stage = batch.get("stage", "joint")
         require(stage in STAGES, f"stage must be one of {STAGES}, got {stage!r}")
-        require(self.config.coupled is False or stage != "rotation", "the coupled model has no rotation stage")
+        require(stage in self.stages, f"{type(self).__name__} has no {stage} stage")
         generator = batch["generator"]
         points, normals, grasp = batch["points"].float(), batch["normals"].float(), batch["grasp"]
         require(grasp.hand == self.config.hand, f"batch grasps are for {grasp.hand!r}, the model for {self.config.hand!r}")
@@ -177,7 +184,7 @@ class GeoDexGrasp(torch.nn.Module):
         features = self.features(points) if features is None else features
         R, t, q = grasp.rotation.float(), grasp.translation.float(), grasp.joints.float()
         total, logs = points.new_zeros(()), {}
-        if stage in ("rotation", "joint") and not self.config.coupled:
+        if stage in ("rotation", "joint") and self.ipdf is not None:
             d = self.directions(features, points)
             nll = self.ipdf.loss(self.xi(features, d), None, R, generator=generator)
             total = total + self.config.weight_rotation * nll
@@ -204,8 +211,7 @@ class GeoDexGrasp(torch.nn.Module):
         h_t = cfg.schedule.add_noise(h0, noise, timesteps)
         if cfg.stage3 == "vn":
             centred = points[:, sub] - features.centroid[:, None, :]
-            frame = torch.eye(3).expand_as(R) if cfg.coupled else R
-            out = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), frame,
+            out = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), self.stage3_frame(R, R.shape[0]),
                                 *self.shape_condition(features))
         else:
             out = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features))
@@ -223,16 +229,14 @@ class GeoDexGrasp(torch.nn.Module):
     def physics_terms(self, h: torch.Tensor, rotation: torch.Tensor | None, cloud: torch.Tensor,
                       cloud_normals: torch.Tensor, *, smooth: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """(B,) L_c and L_p (appendix eqs. 15-17) of normalised poses ``h`` against the cloud in
-        the same frame as the poses (canonical, or centred when coupled).
+        the same frame as the poses (canonical; centred for the coupled baseline).
 
         ``smooth``: L_p as the mean depth over the hand points instead of the deepest point's
         (guidance: every penetrating point is pushed out, not only the deepest, which makes
         gradient steps on it converge)."""
         pose = self.normalizer.unnormalize(h)
         R, t, q = self.split_pose(pose, rotation)
-        if not self.config.coupled:
-            R = torch.eye(3, dtype=h.dtype).expand(h.shape[0], 3, 3)  # canonical frame: the wrist is R = I
-        hand = self.hand.pose(R, t, q)
+        hand = self.hand.pose(self.hand_rotation(R, h), t, q)
         pads, _ = hand.contact_candidates()
         surface = hand.surface_points()[:, self.hand_point_index]
         contact = contact_encouragement_loss(pads, cloud, threshold=self.config.contact_threshold)
@@ -244,24 +248,15 @@ class GeoDexGrasp(torch.nn.Module):
 
     # ------------------------------------------------------------------ sampling
     def make_sampler(self, name: str | None = None, steps: int | None = None, order: int | None = None):
-        """A fresh reverse-process solver (default: the config's), ``set_timesteps`` done."""
+        """A fresh reverse-process solver of the sampler registry (:func:`~equigrasp.models.diffusion.make_sampler`;
+        default: the config's), ``set_timesteps`` done."""
         cfg = self.config
         name = cfg.sampler if name is None else name
         steps = cfg.sampler_steps if steps is None else steps
         order = cfg.sampler_order if order is None else order
         require(isinstance(steps, int) and 1 <= steps <= cfg.schedule.num_train_timesteps,
                 f"steps must be an integer in [1, {cfg.schedule.num_train_timesteps}], got {steps!r}")
-        spacing = cfg.timestep_spacing
-        if name == "dpmsolver++":
-            sampler = DPMSolverPlusPlus(cfg.schedule, order=order, timestep_spacing=spacing)
-        elif name == "ddim":
-            sampler = DDIMSampler(cfg.schedule, timestep_spacing=spacing)
-        elif name == "ddpm":
-            sampler = DDPMSampler(cfg.schedule, timestep_spacing=spacing)
-        else:
-            raise InvalidInputError(f"unknown sampler {name!r}; samplers: dpmsolver++, ddim, ddpm")
-        sampler.set_timesteps(steps)
-        return sampler
+        return make_sampler(name, cfg.schedule, steps, timestep_spacing=cfg.timestep_spacing, order=order)
 
     @torch.no_grad()
     def sample(self, cloud: torch.Tensor, n: int, *, generator: torch.Generator | None = None,
@@ -271,7 +266,7 @@ class GeoDexGrasp(torch.nn.Module):
 
         ``rotation``: (n, 3, 3) wrist rotations (object frame) to use instead of the IPDF's:
         stage 3 alone then places the hand and its fingers (the diagnostic "oracle rotation",
-        or wrist orientations a user prescribes). Not for the coupled variant.
+        or wrist orientations a user prescribes).
         ``translation``: (n, 3) wrist positions (object frame) to keep, with ``rotation``: stage 3
         then only closes the fingers (inpainting of the translation, :func:`sample_loop`'s ``known``).
 
@@ -282,7 +277,6 @@ class GeoDexGrasp(torch.nn.Module):
         cloud = check_cloud(cloud, "GeoDexGrasp.sample").float()
         require(isinstance(n, int) and n >= 1, f"n must be a positive integer, got {n!r}")
         if rotation is not None:
-            require(not cfg.coupled, "the coupled variant samples its own rotations; leave rotation out")
             require(isinstance(rotation, torch.Tensor) and tuple(rotation.shape) == (n, 3, 3),
                     f"rotation must be a ({n}, 3, 3) tensor, got {tuple(getattr(rotation, 'shape', ()))}")
             rotation = rotation.float()
@@ -306,22 +300,15 @@ class GeoDexGrasp(torch.nn.Module):
             cloud = cloud[torch.randperm(cloud.shape[0], generator=generator)[:cfg.num_points]]
         points = cloud[None, :, :3]
         features = self.features(points)
-        if cfg.coupled:
-            rotation = None
-        elif rotation is None:
-            xi = self.xi(features, self.directions(features, points))
-            rotation = self.ipdf.sample(xi, None, n, generator=generator)[0]
+        if rotation is None:
+            rotation = self.sample_rotations(features, points, n, generator)
         sub = torch.randperm(points.shape[1], generator=generator)[:cfg.denoiser_points]
         normals = cloud[None, sub, 3:] if cloud.shape[1] == 6 else None
-        if cfg.coupled:  # one centred cloud for every sample: its tokens broadcast
-            canon = points[:, sub] - features.centroid[:, None, :]
-            canon_normals = normals
-        else:  # one canonical cloud per sampled rotation
-            canon, canon_normals = self.canonical(points[:, sub], normals, features, rotation)
+        canon, canon_normals = self.sample_clouds(points[:, sub], normals, features, rotation)
         shape, scale = self.shape_condition(features)
         if cfg.stage3 == "vn":  # tokens of the centred cloud, once; each sample attends in its own frame
             tokens = self.denoiser.encode_points(points[:, sub] - features.centroid[:, None, :])
-            frame = torch.eye(3).expand(n, 3, 3) if cfg.coupled else rotation
+            frame = self.stage3_frame(rotation, n)
 
             def network(h, t):
                 return self.denoiser(h, t, tokens, frame, shape, scale)
@@ -349,8 +336,19 @@ class GeoDexGrasp(torch.nn.Module):
                         guidance_scale=cfg.guidance_scale, known=known)
         R, t_hat, q = self.split_pose(self.normalizer.unnormalize(h), rotation)
         q = torch.minimum(torch.maximum(q, self.joint_limits[:, 0]), self.joint_limits[:, 1])
-        t = features.centroid + (t_hat if cfg.coupled else (R @ t_hat[:, :, None])[:, :, 0])
+        t = self.object_translation(R, t_hat, features.centroid)
         return Grasp(cfg.hand, R, t, q, tuple(self.hand.joint_names))
+
+    def sample_rotations(self, features: Sim3Features, points: torch.Tensor, n: int,
+                         generator: torch.Generator) -> torch.Tensor:
+        """(n, 3, 3) wrist rotations drawn from the IPDF for the cloud ``points (1, N, 3)``."""
+        xi = self.xi(features, self.directions(features, points))
+        return self.ipdf.sample(xi, None, n, generator=generator)[0]
+
+    def sample_clouds(self, points: torch.Tensor, normals: torch.Tensor | None, features: Sim3Features,
+                      rotation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """What stage 3 sees while sampling: one canonical cloud per sampled rotation."""
+        return self.canonical(points, normals, features, rotation)
 
     def guidance_gradient(self, h: torch.Tensor, rotation: torch.Tensor | None, cloud: torch.Tensor,
                           cloud_normals: torch.Tensor) -> torch.Tensor:
@@ -402,10 +400,15 @@ class GeoDexGrasp(torch.nn.Module):
         directory.mkdir(parents=True, exist_ok=True)
         state = {k: v.detach().contiguous().clone() for k, v in self.state_dict().items()}
         with atomic_path(directory / WEIGHTS_FILE) as tmp:
-            save_file(state, str(tmp), metadata={"method": METHOD})
+            save_file(state, str(tmp), metadata={"method": self.method})
         with atomic_write(directory / CONFIG_FILE, "w") as f:
-            json.dump({"method": METHOD, "config": self.config.to_dict()}, f, indent=2)
+            json.dump({"method": self.method, "config": self.config.to_dict()}, f, indent=2)
         return directory
+
+    @classmethod
+    def saved_by_this(cls, saved: dict) -> bool:
+        """Whether a saved ``config.json`` document is one of this class's."""
+        return saved.get("method") == cls.method
 
     @classmethod
     def from_pretrained(cls, directory: str | os.PathLike) -> GeoDexGrasp:
@@ -417,9 +420,9 @@ class GeoDexGrasp(torch.nn.Module):
             saved = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise InvalidInputError(f"{path} is not valid JSON ({exc})") from None
-        require(isinstance(saved, dict) and saved.get("method") == METHOD and isinstance(saved.get("config"), dict),
-                f"{path} is not a GeoDexGrasp config (it needs \"method\": \"{METHOD}\" and a \"config\" object)")
-        model = cls(GeoDexGraspConfig.from_dict(saved["config"]))
+        require(isinstance(saved, dict) and isinstance(saved.get("config"), dict) and cls.saved_by_this(saved),
+                f"{path} is not a {cls.__name__} config (it needs \"method\": \"{cls.method}\" and a \"config\" object)")
+        model = cls(cls.config_class.from_dict(saved["config"]))
         try:
             state = load_file(str(directory / WEIGHTS_FILE))
             model.load_state_dict(state)

@@ -1,6 +1,7 @@
 """Training GeoDexGrasp: disentangled encoder pre-training, then stage 2, stage 3, joint tuning.
 
-``equigrasp pretrain`` and ``equigrasp train geodexgrasp`` call these. Both run on
+``equigrasp pretrain`` and ``equigrasp train geodexgrasp`` (:func:`train_command`, the method
+registry's train entry; the coupled baseline's too) call these. Both run on
 :func:`equigrasp.methods.training.fit`, so both are resumable, logged and DDP-launchable.
 
 Files::
@@ -158,7 +159,7 @@ VAL_ITEMS = 256  # validation grasps per check (a fixed, evenly spread subset of
 def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: GeoDexGraspConfig,
                       train: TrainConfig, steps: dict[str, int], *, encoder: str | os.PathLike | None = None,
                       val_split: str | None = "val", augment=None, grasp_fraction: float = 1.0,
-                      log: Callable[[str], None] | None = print) -> GeoDexGrasp:
+                      log: Callable[[str], None] | None = print, model_class: type = GeoDexGrasp) -> GeoDexGrasp:
     """Train on ``data``'s train split: stages in :data:`STAGES` order, ``steps[stage]`` each
     (0 skips one), then write ``out/model``.
 
@@ -175,6 +176,8 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
     is exactly equivariant and gains nothing from it). Validation items are never augmented.
     ``grasp_fraction``: train on this fraction of each object's grasps (data efficiency; the
     validation split stays whole).
+    ``model_class``: :class:`GeoDexGrasp` or a subclass (the coupled baseline); it trains the
+    stages of its ``stages``.
     """
     from equigrasp.data.dataset import GraspDataset, collate_grasps
 
@@ -187,7 +190,7 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
     require(len(dataset) > 0, f"{data} has no passed grasps in its train split")
     first = dataset[0]["grasp"]
     require(first.hand == config.hand, f"{data} holds {first.hand!r} grasps; the config is for {config.hand!r}")
-    model = GeoDexGrasp(config)
+    model = model_class(config)
     frozen = encoder is not None
     if frozen:
         pretrained = load_encoder(encoder)
@@ -205,7 +208,7 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
         return batch
 
     val_batches = _validation_batches(model, data, val_split, config, train.batch_size, frozen, log)
-    stages = [s for s in STAGES if steps.get(s, 0) > 0 and not (config.coupled and s == "rotation")]
+    stages = [s for s in model.stages if steps.get(s, 0) > 0]
     _check_stage_order(out, stages, steps)
     for stage in stages:
         if log is not None:
@@ -284,3 +287,33 @@ def _check_stage_order(out: Path, stages: list[str], steps: dict[str, int]) -> N
 def _checkpoint_step(folder: Path) -> int:
     latest = folder / "checkpoints" / "latest.json"
     return int(json.loads(latest.read_text())["step"]) if latest.is_file() else 0
+
+
+# --------------------------------------------------------------------------- the train command
+def add_arguments(parser, *, rotation: bool = True) -> None:
+    """``equigrasp train geodexgrasp``'s own flags (``rotation`` False: the coupled baseline's,
+    which has no rotation stage)."""
+    parser.add_argument("--encoder", default=None, help="pre-trained encoder folder (frozen); default: train it too")
+    if rotation:
+        parser.add_argument("--steps-rotation", type=int, default=1000, help="stage 2 (IPDF) steps (1000)")
+    parser.add_argument("--steps-pose", type=int, default=1000, help="stage 3 (diffusion) steps (1000)")
+    parser.add_argument("--steps-joint", type=int, default=0, help="joint fine-tuning steps (0)")
+    parser.add_argument("--augment", choices=("none", "rotation"), default="none",
+                        help="random SO(3) rotation of every training item ('rotation': what the coupled baseline "
+                             "needs; the equivariant model gains nothing) (none)")
+    parser.add_argument("--grasp-fraction", type=float, default=1.0,
+                        help="train on this fraction of each object's grasps, a fixed nested subset (1)")
+
+
+def train_command(data: Sequence[str], out: str | os.PathLike, config: GeoDexGraspConfig, train: TrainConfig,
+                  options: dict, log: Callable[[str], None] | None, *, model_class: type = GeoDexGrasp):
+    """The registry's train entry: (model, steps per stage) from the parsed flags of :func:`add_arguments`."""
+    from equigrasp.data.augment import Augmentation
+
+    require(len(data) == 1, f"{model_class.method} trains on one dataset folder, got --data {','.join(data)}")
+    steps = {stage: options[f"steps_{stage}"] for stage in model_class.stages}
+    model = train_geodexgrasp(data[0], out, config, dataclasses.replace(train, steps=max(1, *steps.values())), steps,
+                              encoder=options["encoder"], val_split=options["val_split"],
+                              augment=Augmentation(rotation=True) if options["augment"] == "rotation" else None,
+                              grasp_fraction=options["grasp_fraction"], log=log, model_class=model_class)
+    return model, steps

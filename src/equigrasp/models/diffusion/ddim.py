@@ -25,6 +25,8 @@ from equigrasp.models.diffusion.schedule import NoiseSchedule
 class DDIMSampler(Sampler):
     """DDIM with stochasticity ``eta`` >= 0 (0: deterministic, no generator needed)."""
 
+    name = "ddim"
+
     def __init__(self, schedule: NoiseSchedule | None = None, *, eta: float = 0.0, timestep_spacing: str = "leading"):
         super().__init__(schedule, timestep_spacing=timestep_spacing)
         if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not eta >= 0.0:

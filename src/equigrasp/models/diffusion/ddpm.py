@@ -32,6 +32,8 @@ class DDPMSampler(Sampler):
     default is on, for images in [-1, 1]).
     """
 
+    name = "ddpm"
+
     def __init__(
         self,
         schedule: NoiseSchedule | None = None,

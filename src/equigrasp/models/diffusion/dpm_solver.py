@@ -39,6 +39,9 @@ SOLVER_ORDERS = (1, 2)
 class DPMSolverPlusPlus(Sampler):
     """Deterministic multistep DPM-Solver++ for an epsilon-prediction model (GeoDexGrasp: 10 steps, order 1)."""
 
+    name = "dpmsolver++"
+    options = ("order",)
+
     def __init__(self, schedule: NoiseSchedule | None = None, *, order: int = 1, timestep_spacing: str = "leading"):
         super().__init__(schedule, timestep_spacing=timestep_spacing)
         if isinstance(order, bool) or order not in SOLVER_ORDERS:

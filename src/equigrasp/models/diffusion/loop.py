@@ -28,7 +28,13 @@ class StepOutput:
 
 
 class Sampler:
-    """Base of the samplers: timestep bookkeeping shared by DDPM, DDIM and DPM-Solver++."""
+    """Base of the samplers: timestep bookkeeping shared by DDPM, DDIM and DPM-Solver++.
+
+    A sampler class says its registry ``name`` and the config ``options`` its constructor takes
+    beyond the schedule and the timestep spacing (:func:`~equigrasp.models.diffusion.make_sampler`)."""
+
+    name: str = ""
+    options: tuple[str, ...] = ()
 
     def __init__(self, schedule: NoiseSchedule | None = None, *, timestep_spacing: str = "leading") -> None:
         if schedule is None:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from equigrasp.api import RANKINGS
 from equigrasp.errors import InvalidInputError
+from equigrasp.pretrained import DEFAULT_METHOD
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,12 +65,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub) -> None:
+    from equigrasp.methods.registry import method_names
+
+    generators = ", ".join(method_names("generator"))
     p = sub.add_parser("sample", help="generate grasps for an object with a trained model")
     p.add_argument("--object", default=None,
                    help="object id, mesh (obj stl ply glb), point cloud (ply npy npz pcd) or depth image (png npy "
                         "with --intrinsics); default: the demo's cylinder")
     p.add_argument("--hand", default=None, help="hand (default: the model's; shadow for the shipped model)")
-    p.add_argument("--method", default="geodexgrasp", help="method whose shipped model to use (geodexgrasp)")
+    p.add_argument("--method", default=DEFAULT_METHOD,
+                   help=f"method whose shipped model to use, of {generators} ({DEFAULT_METHOD})")
     p.add_argument("--model", default=None, help="model name or saved folder (default: the shipped <method>-<hand>)")
     p.add_argument("--units", default="auto", help="units of a file: auto (over 2 m across reads as mm), m, cm, mm")
     p.add_argument("--intrinsics", default=None, help="camera intrinsics JSON for a depth image (fx fy cx cy)")

@@ -1,8 +1,9 @@
-"""``equigrasp eval --grasps FILE --object ID|PATH [--preset default] [--json] [--out DIR]``.
+"""``equigrasp eval --grasps FILE --object ID|PATH [--judge shake] [--preset default] [--json] [--out DIR]``.
 
-:func:`run_eval_command` is what the CLI calls: it judges a grasp file on one object with the
-shake test, computes every metric, writes the report files and prints a summary (or, with
-``--json``, the whole report as JSON on stdout). Progress goes to stderr.
+:func:`run_eval_command` judges a grasp file on one object with a judge of the registry
+(:mod:`equigrasp.eval.judges`; :func:`equigrasp.api.evaluate_file`), computes every metric,
+writes the report files and prints a summary (or, with ``--json``, the whole report as JSON on
+stdout). Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -37,23 +38,24 @@ def summary_lines(report: Report, written: dict[str, Path]) -> Iterator[str]:
 
 def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = None,
                      preset: str = "default", json_out: bool = False,
-                     out_dir: str | os.PathLike | None = None, *,
+                     out_dir: str | os.PathLike | None = None, *, judge: str = "shake",
                      stdout: TextIO | None = None) -> int:
     """Judge a grasp file on one object and write the report; returns the exit status (0).
 
     Args:
         grasps_path: an equigrasp grasp file (HDF5, docs/grasp-format.md).
         object_ref: object id of a built-in set or a mesh path; None uses the file's object_id.
-        preset: shake-test preset (``default``, ``dexgraspbench``).
+        preset: the judge's preset (``default``, ``dexgraspbench``).
         json_out: print the whole report as JSON instead of the summary lines.
         out_dir: where report.json / report.md / the plots go (default ``eval_<file stem>``).
+        judge: the judge's name (``shake``, ``lift``).
 
     Bad input raises :class:`~equigrasp.errors.EquigraspError` subclasses (the CLI prints them).
     """
     from equigrasp.api import evaluate_file
 
     stdout = sys.stdout if stdout is None else stdout
-    report, written = evaluate_file(grasps_path, object_ref, preset=preset, out_dir=out_dir)
+    report, written = evaluate_file(grasps_path, object_ref, preset=preset, by=judge, out_dir=out_dir)
     if json_out:
         json.dump(report.to_dict(), stdout, indent=2, allow_nan=False)
         stdout.write("\n")
@@ -61,3 +63,23 @@ def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = No
         for line in summary_lines(report, written):
             stdout.write(line + "\n")
     return 0
+
+
+def run(args) -> int:
+    return run_eval_command(args.grasps, args.object, preset=args.preset, json_out=args.json, out_dir=args.out,
+                            judge=args.judge)
+
+
+def add_parser(sub) -> None:
+    from equigrasp.eval.judges import DEFAULT_JUDGE, judge_names
+
+    p = sub.add_parser("eval", help="judge a grasp file in the MuJoCo shake test and report metrics")
+    p.add_argument("--grasps", required=True, help="grasp file (HDF5, docs/grasp-format.md)")
+    p.add_argument("--object", default=None,
+                   help="object id or mesh file (default: the file's object_id)")
+    p.add_argument("--judge", default=DEFAULT_JUDGE, choices=judge_names(),
+                   help=f"judge: shake (the shake test), lift (the lift test of parallel-jaw grasps) ({DEFAULT_JUDGE})")
+    p.add_argument("--preset", default="default", help="the judge's preset: default, dexgraspbench")
+    p.add_argument("--json", action="store_true", help="print the whole report as JSON")
+    p.add_argument("--out", default=None, help="report folder (default: ./eval_<file stem>)")
+    p.set_defaults(run=run)
