@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from equigrasp.errors import InvalidInputError
-from equigrasp.parallel import BACKENDS, check_backend, parallel_map
+from equigrasp.parallel import check_backend, parallel_map
 from equigrasp.sim.scene import Scene, build_scene
 from equigrasp.sim.shake import ShakeResult, ShakeTest
 
