@@ -47,6 +47,7 @@ import torch
 from equigrasp._io import atomic_write
 from equigrasp.data.dataset import ObjectClouds, load_splits
 from equigrasp.data.shards import load_index, read_shard, shard_path, write_index
+from equigrasp.data.synthesis.flywheel import align_grasps, principal_frame
 from equigrasp.data.synthesis.init import hull_surface_samples, rotation_between
 from equigrasp.geometry.so3 import exp
 from equigrasp.grasp import Grasp
@@ -76,20 +77,6 @@ def pick_objects(data: Path, spec: str) -> dict[str, list[str]]:
         ids = [i for i in sorted(splits[split]) if index.get(i, {}).get("passed", 0) > 0]
         out[split] = ids[:int(count)] if count else ids
     return out
-
-
-def principal_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(centroid, axes (3, 3) as columns, right-handed, signs fixed by the third moment, extents)."""
-    c = points.mean(0)
-    x = points - c
-    values, axes = np.linalg.eigh(x.T @ x / len(x))
-    axes = axes[:, ::-1].copy()
-    for k in range(3):
-        if np.mean((x @ axes[:, k]) ** 3) < 0:
-            axes[:, k] *= -1
-    if np.linalg.det(axes) < 0:
-        axes[:, 2] *= -1
-    return c, axes, np.sqrt(np.maximum(values[::-1], 0))
 
 
 # ------------------------------------------------------------------------------------ the rungs
@@ -154,19 +141,14 @@ class Ladder:
 
     def nearest_train(self, object_id: str, k: int) -> list[str]:
         """The k training objects (not ``object_id``) whose sorted principal extents are nearest."""
-        extents = self.frame(object_id)[2]
+        extents = self.frame(object_id).extents
         candidates = [i for i in self.train_ids if i != object_id]
-        return sorted(candidates, key=lambda i: float(np.abs(np.log(self.frame(i)[2] / extents)).sum()))[:k]
+        return sorted(candidates, key=lambda i: float(np.abs(np.log(self.frame(i).extents / extents)).sum()))[:k]
 
     def moved(self, source: Grasp, source_id: str, object_id: str, flip=(1.0, 1.0, 1.0)) -> Grasp:
         """``source`` (grasps of ``source_id``) moved onto ``object_id`` by centroids and principal
         axes (axis signs times ``flip``, a proper rotation when the flips multiply to 1)."""
-        c, axes, _ = self.frame(object_id)
-        c0, axes0, _ = self.frame(source_id)
-        A = torch.from_numpy((axes * np.asarray(flip)) @ axes0.T)  # source principal frame -> this object's
-        R = (A @ source.rotation.double()).float()
-        t = (torch.from_numpy(c) + (source.translation.double() - torch.from_numpy(c0)) @ A.T).float()
-        return Grasp(source.hand, R, t, source.joints.float(), source.joint_names)
+        return align_grasps(source, self.frame(source_id), self.frame(object_id), flip)
 
     def retrieval(self, object_id: str) -> Grasp:
         nearest = self.nearest_train(object_id, 1)[0]

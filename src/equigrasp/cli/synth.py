@@ -25,8 +25,9 @@ def run(args: argparse.Namespace) -> int:
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
                           target_passed=args.target_passed, max_rounds=args.max_rounds, keep_failed=args.keep_failed,
                           scales=_scales(args.scales), also_judge=_names(args.also_judge),
-                          splits_from=args.splits_from, workers=args.workers, ray_address=args.ray_address,
-                          info={"command": command, "preset": args.preset})
+                          splits_from=args.splits_from, flywheel_from=args.flywheel_from, device=args.device,
+                          workers=args.workers,
+                          ray_address=args.ray_address, info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     kept, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
     candidates = sum(o["candidates"] for o in objects)
@@ -60,7 +61,8 @@ def add_parser(sub) -> None:
     p.add_argument("--ray-address", default=None,
                    help="run as Ray tasks: 'local' or a cluster address (equigrasp[distributed])")
     p.add_argument("--preset", default="fast", help="synthesis config: fast (default; the v1 datasets'), quick (about twice the validated "
-                   "grasps per second), dexgraspnet (DexGraspNet's own schedule)")
+                   "grasps per second), flywheel (quick from step 500, started from --flywheel-from's grasps, judging "
+                   "energy <= 3 only), dexgraspnet (DexGraspNet's own schedule)")
     p.add_argument("--batch-size", type=int, default=None, help="candidates per object (preset's)")
     p.add_argument("--iterations", type=int, default=None, help="annealing steps (preset's)")
     p.add_argument("--target-passed", type=int, default=None,
@@ -78,5 +80,10 @@ def add_parser(sub) -> None:
     p.add_argument("--splits-from", default=None, metavar="DIR",
                    help="an earlier dataset whose objects keep their split (test stays test); splits over base "
                    "objects with nested training subsets (subsets.json)")
+    p.add_argument("--flywheel-from", default=None, metavar="DIR",
+                   help="start candidates from the passing grasps of DIR's training objects (the same object at another "
+                   "scale, else the nearest ones), with --preset flywheel")
+    p.add_argument("--device", default="cpu", help="where the dexterous optimiser runs: cpu (default, the reference) "
+                   "or cuda[:N] (then --workers 1 and a larger --batch-size)")
     p.add_argument("--json", action="store_true", help="one JSON summary on stdout (progress stays on stderr)")
     p.set_defaults(run=run)

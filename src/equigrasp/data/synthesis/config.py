@@ -10,7 +10,7 @@ annealing from T0 = 18, x0.95 every 30 steps, contact resampling p = 0.5, 6000 i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 from equigrasp.errors import InvalidInputError
 
@@ -46,6 +46,19 @@ class SynthesisConfig:
             normal (m; ours: DexGraspNet's 0.2-0.3 are root-to-hull in its own units).
         cone_angle: the palm axis is tilted off the inward hull normal by up to this (rad, pi/6).
         joint_jitter: joint noise std as a fraction of each joint's range (DexGraspNet 0.1).
+
+    Shortcuts (issue 16; each off by default, and a config that leaves them off records exactly
+    what it did before they existed, :meth:`record`):
+        first_step: start the schedule at this step (temperature and step size as there), so a
+            run from given starts (:mod:`equigrasp.data.synthesis.flywheel`) takes
+            ``iterations - first_step`` steps (0).
+        prune_steps, prune_keep: early rejection. At each of these steps (increasing, inside
+            ``(first_step, iterations)``) only the ``ceil(prune_keep * B)`` candidates of lowest
+            energy go on, so the later steps cost less ((), 1.0).
+        judge_below: the pipeline judges (and stores) only candidates whose final energy is at most
+            this (None: every candidate).
+        start_rotation_jitter (rad), start_translation_jitter (m), start_joint_jitter (fraction of
+            each joint's range): Gaussian noise added to flywheel starts (0.02, 0.002, 0.02).
     """
 
     weight_fc: float = 1.0
@@ -71,8 +84,16 @@ class SynthesisConfig:
     distance_upper: float = 0.07
     cone_angle: float = math.pi / 6
     joint_jitter: float = 0.1
+    first_step: int = 0
+    prune_steps: tuple[int, ...] = ()
+    prune_keep: float = 1.0
+    judge_below: float | None = None
+    start_rotation_jitter: float = 0.02
+    start_translation_jitter: float = 0.002
+    start_joint_jitter: float = 0.02
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "prune_steps", tuple(self.prune_steps))  # a list from JSON
         for name in ("weight_fc", "weight_dis", "weight_pen", "weight_spen", "weight_joints",
                      "spen_threshold", "distance_lower", "cone_angle", "joint_jitter"):
             value = getattr(self, name)
@@ -106,6 +127,49 @@ class SynthesisConfig:
                                     f"{self.distance_upper!r} < {self.distance_lower!r}")
         if self.cone_angle > math.pi:
             raise InvalidInputError(f"SynthesisConfig.cone_angle must be in [0, pi] rad, got {self.cone_angle!r}")
+        self._check_shortcuts()
+
+    def _check_shortcuts(self) -> None:
+        for name in ("start_rotation_jitter", "start_translation_jitter", "start_joint_jitter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise InvalidInputError(f"SynthesisConfig.{name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.first_step, int) or isinstance(self.first_step, bool) or not \
+                0 <= self.first_step < self.iterations:
+            raise InvalidInputError(f"SynthesisConfig.first_step must be an integer in [0, iterations="
+                                    f"{self.iterations}), got {self.first_step!r}")
+        steps = self.prune_steps
+        if any(not isinstance(k, int) or isinstance(k, bool) for k in steps) or list(steps) != sorted(set(steps)) \
+                or (steps and not self.first_step < steps[0] <= steps[-1] < self.iterations):
+            raise InvalidInputError(f"SynthesisConfig.prune_steps must be increasing integer steps inside (first_step="
+                                    f"{self.first_step}, iterations={self.iterations}), got {list(steps)!r}")
+        if isinstance(self.prune_keep, bool) or not isinstance(self.prune_keep, (int, float)) or \
+                not 0.0 < self.prune_keep <= 1.0:
+            raise InvalidInputError(f"SynthesisConfig.prune_keep must be in (0, 1], got {self.prune_keep!r}")
+        if bool(steps) != (self.prune_keep < 1.0):
+            raise InvalidInputError("SynthesisConfig needs prune_steps and prune_keep < 1 together (got prune_steps="
+                                    f"{list(steps)!r}, prune_keep={self.prune_keep!r}): one without the other prunes nothing")
+        below = self.judge_below
+        if below is not None and (isinstance(below, bool) or not isinstance(below, (int, float)) or
+                                  not math.isfinite(below)):
+            raise InvalidInputError(f"SynthesisConfig.judge_below must be a finite energy or None, got {below!r}")
+
+    def record(self) -> dict:
+        """The config as a JSON-ready dict for shard and index attrs: every field, except the
+        shortcuts (:data:`SHORTCUT_FIELDS`) left at their defaults, so a config without them
+        records what it recorded before they existed (and resumes datasets built then)."""
+        out = asdict(self)
+        for name in SHORTCUT_FIELDS:
+            if out[name] == _DEFAULTS[name]:
+                del out[name]
+        if "prune_steps" in out:
+            out["prune_steps"] = list(self.prune_steps)  # as JSON reads it back
+        return out
+
+    @property
+    def uses_shortcuts(self) -> bool:
+        """Whether any shortcut field differs from its default."""
+        return any(getattr(self, n) != _DEFAULTS[n] for n in SHORTCUT_FIELDS)
 
     @property
     def weights(self) -> dict[str, float]:
@@ -118,6 +182,10 @@ class SynthesisConfig:
         """Number of optimised rotation coordinates (6 for ``rot6d``, 3 for ``axis_angle``)."""
         return 6 if self.rotation == "rot6d" else 3
 
+
+SHORTCUT_FIELDS = ("first_step", "prune_steps", "prune_keep", "judge_below", "start_rotation_jitter",
+                   "start_translation_jitter", "start_joint_jitter")
+_DEFAULTS = {f.name: f.default for f in fields(SynthesisConfig)}
 
 # Named configs. "dexgraspnet" is DexGraspNet's own schedule: the dataclass defaults (its weights,
 # 6000 steps, 500 grasps per object) with its keypoint E_spen. "fast" is what `equigrasp synth`
@@ -137,6 +205,14 @@ SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
                             self_penetration="keypoint"),
 }
 SYNTHESIS_PRESETS["quick"] = replace(SYNTHESIS_PRESETS["fast"], num_object_points=1000)
+# "flywheel" is `quick` started at step 500 (T = 3.3, 1000 steps) from a solved dataset's passing
+# grasps moved onto the object (`equigrasp synth --flywheel-from DIR`, flywheel.py), judging only
+# candidates of final energy <= 3. On shadow-v1's sources, 4 objects x 128 candidates: 34 % pass
+# against quick's 18 % (the tail from step 1000 passes 9 %, step 750 20 %; a start's fit needs the
+# middle temperatures); E <= 3 judges 68 % of the candidates and loses 3 of 184 passes. Early
+# rejection does not pay (keeping the lowest 80 % at any step loses 6-11 % of the passes; the energy
+# ranks candidates poorly until the end), so the preset does not prune. BENCHMARKS.md "Synthesis".
+SYNTHESIS_PRESETS["flywheel"] = replace(SYNTHESIS_PRESETS["quick"], first_step=500, judge_below=3.0)
 
 
 def synthesis_preset(name: str) -> SynthesisConfig:

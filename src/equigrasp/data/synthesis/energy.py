@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from equigrasp.data.synthesis.config import SynthesisConfig
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require
 from equigrasp.geometry.pointcloud import farthest_point_sampling
 from equigrasp.hands.model import HandModel
 from equigrasp.hands.patches import PointPatches
@@ -71,18 +71,26 @@ class SynthesisProblem:
 
     @classmethod
     def build(cls, hand: HandModel, obj: ObjectModel, config: SynthesisConfig, generator: torch.Generator,
-              dtype: torch.dtype = torch.float32) -> SynthesisProblem:
-        """Sample ``config.num_object_points`` FPS object points (draws from ``generator``)."""
+              dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu") -> SynthesisProblem:
+        """Sample ``config.num_object_points`` FPS object points (draws from ``generator``, on the
+        CPU); the tensors the energy reads live on ``device`` (the optimiser works there)."""
         dense, _ = obj.sample_surface(_DENSE_FACTOR * config.num_object_points, generator=generator,
                                       dtype=torch.float64)
-        points = dense[farthest_point_sampling(dense, config.num_object_points)].to(dtype)
-        centre = torch.as_tensor(obj.centroid, dtype=dtype)
+        points = dense[farthest_point_sampling(dense, config.num_object_points)].to(dtype=dtype, device=device)
+        centre = torch.as_tensor(obj.centroid, dtype=dtype, device=device)
         samples, links = None, None
         if config.self_penetration == "primitive":
             samples = SelfCollisionPoints.for_hand(hand)
+            require(torch.device(device).type == "cpu", "self_penetration='primitive' runs on the CPU only; "
+                    "use the keypoint form (the presets' fast, quick and flywheel) on another device")
         else:
-            links = torch.unique(hand.contact_link_index)
+            links = torch.unique(hand.contact_link_index).to(device)
         return cls(hand, obj, config, points, PointPatches.build(points), centre, samples, links)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the optimiser's tensors live."""
+        return self.object_points.device
 
 
 def chosen_contacts(pose: HandPose, contact_index: torch.Tensor) -> torch.Tensor:
@@ -124,7 +132,7 @@ def energy_terms(problem: SynthesisProblem, pose: HandPose, joints: torch.Tensor
     with clock("spen"):
         spen = self_penetration_term(problem, pose)
     with clock("joints"):
-        limits = problem.hand.joint_limits.to(joints.dtype)
+        limits = problem.hand.joint_limits.to(joints)
         jl = joint_limit_energy(joints, limits)
     return {"fc": fc, "dis": dis, "pen": pen, "spen": spen, "joints": jl}
 

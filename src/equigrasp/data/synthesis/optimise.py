@@ -13,12 +13,19 @@ One step, for all B grasps of one object at once:
 Every random draw comes from the caller's ``torch.Generator``.
 
 ``synthesise(..., start=grasps)`` starts from given grasps instead of DexGraspNet's
-initialisation (refining a learned model's samples, :mod:`equigrasp.methods.refine`); each then
-starts with the M contact candidates nearest to the object surface.
+initialisation (refining a learned model's samples, :mod:`equigrasp.methods.refine`; a flywheel
+build's retrieved grasps, :mod:`equigrasp.data.synthesis.flywheel`); each then starts with the M
+contact candidates nearest to the object surface. ``config.first_step`` starts the schedule
+part-way (the temperature and step size of that step), for such a start.
+
+Early rejection (``config.prune_steps``, ``prune_keep``): before each of those steps only the
+``ceil(prune_keep * B)`` candidates of lowest energy go on (ties: the earlier candidate), in their
+original order; :attr:`SynthesisResult.kept` says which. The RMSProp average stays what it was.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -57,6 +64,11 @@ class SynthesisState:
     grad: torch.Tensor
     ema: torch.Tensor
 
+    def select(self, rows: torch.Tensor) -> SynthesisState:
+        """The state of the candidates ``rows`` (B',) only (the RMSProp average is shared)."""
+        return SynthesisState(self.x[rows], self.contact_index[rows], {n: t[rows] for n, t in self.terms.items()},
+                              self.energy[rows], self.grad[rows], self.ema)
+
 
 @dataclass(frozen=True)
 class SynthesisResult:
@@ -64,8 +76,10 @@ class SynthesisResult:
 
     rotation (B, 3, 3), translation (B, 3): T_object_root; joints (B, K); contact_index (B, M);
     terms: name -> (B,) final unweighted terms; energy (B,) final weighted total;
-    history: name -> (iterations + 1,) batch-mean of each term, ``"total"`` and (per step)
-    ``"accept"`` (fraction accepted); seconds: wall time of the optimisation loop.
+    history: name -> (iterations - first_step + 1,) batch-mean (over the candidates still
+    running) of each term, ``"total"`` and (per step) ``"accept"`` (fraction accepted); seconds:
+    wall time of the optimisation loop; kept: (B,) long, the index of each row in the initial
+    batch (all of ``range(batch_size)`` unless early rejection dropped some).
     """
 
     rotation: torch.Tensor
@@ -77,6 +91,32 @@ class SynthesisResult:
     history: dict[str, torch.Tensor]
     seconds: float
     timings: dict[str, float] = field(default_factory=dict)
+    kept: torch.Tensor | None = None
+
+
+def synthesis_device(name: str | torch.device) -> torch.device:
+    """``"cpu"``, ``"cuda"`` or ``"cuda:N"`` as a torch.device; a clear error where torch sees no
+    such device (the CPU is the reference: every test runs there)."""
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise InvalidInputError(f"device {name!r} is not a torch device; use cpu or cuda[:N]") from None
+    if device.type not in ("cpu", "cuda"):
+        raise InvalidInputError(f"synthesis runs on cpu or cuda[:N], got {name!r}")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InvalidInputError(f"device {name!r}: torch finds no CUDA device here (torch.cuda.is_available() is "
+                                "False: no GPU, or a CPU-only torch build); use --device cpu")
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        raise InvalidInputError(f"device {name!r}: torch sees {torch.cuda.device_count()} CUDA device(s)")
+    return device
+
+
+def lowest_energy(energy: torch.Tensor, keep: float) -> torch.Tensor:
+    """(ceil(keep * B),) long: the rows of the lowest ``energy`` (B,), in increasing row order
+    (ties go to the earlier row)."""
+    require(0.0 < keep <= 1.0, f"keep must be in (0, 1], got {keep!r}")
+    n = math.ceil(keep * energy.shape[0] - 1e-9)
+    return torch.sort(torch.argsort(energy, stable=True)[:n]).values
 
 
 def temperature_at(step: int, config: SynthesisConfig) -> float:
@@ -95,7 +135,7 @@ def metropolis_accept(energy_old: torch.Tensor, energy_new: torch.Tensor, temper
     require_generator(generator, "metropolis_accept")
     if not temperature > 0:
         raise InvalidInputError(f"temperature must be > 0, got {temperature!r}")
-    u = torch.rand(energy_old.shape, generator=generator, dtype=energy_old.dtype)
+    u = torch.rand(energy_old.shape, generator=generator, dtype=energy_old.dtype).to(energy_old.device)
     return u < torch.exp((energy_old - energy_new) / temperature)
 
 
@@ -105,7 +145,7 @@ def resample_contacts(contact_index: torch.Tensor, num_candidates: int, probabil
     require_generator(generator, "resample_contacts")
     switch = torch.rand(contact_index.shape, generator=generator) < probability
     fresh = torch.randint(num_candidates, contact_index.shape, generator=generator)
-    return torch.where(switch, fresh, contact_index)
+    return torch.where(switch.to(contact_index.device), fresh.to(contact_index.device), contact_index)
 
 
 def encode(rotation: torch.Tensor, translation: torch.Tensor, joints: torch.Tensor, config: SynthesisConfig) -> torch.Tensor:
@@ -152,9 +192,11 @@ def initial_state(problem: SynthesisProblem, generator: torch.Generator, dtype: 
     else:
         rotation, translation, joints = (v.double() for v in (start.rotation, start.translation, start.joints))
         contact_index = nearest_contacts(problem, rotation, translation, joints)
-    x = encode(rotation, translation, joints, cfg).to(dtype)
+    x = encode(rotation, translation, joints, cfg).to(dtype=dtype, device=problem.device)
+    contact_index = contact_index.to(problem.device)
     terms, energy, grad = evaluate(problem, x, contact_index, timings)
-    return SynthesisState(x, contact_index, terms, energy, grad, torch.zeros(x.shape[1], dtype=dtype))
+    return SynthesisState(x, contact_index, terms, energy, grad, torch.zeros(x.shape[1], dtype=dtype,
+                                                                              device=problem.device))
 
 
 def nearest_contacts(problem: SynthesisProblem, rotation: torch.Tensor, translation: torch.Tensor,
@@ -191,7 +233,8 @@ def anneal_step(problem: SynthesisProblem, state: SynthesisState, step: int, gen
 def synthesise(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, *, generator: torch.Generator,
                problem: SynthesisProblem | None = None, profile: bool = False,
                start: Grasp | None = None) -> SynthesisResult:
-    """Run ``config.iterations`` annealing steps on ``config.batch_size`` grasps of one object.
+    """Run annealing steps ``config.first_step .. config.iterations - 1`` on ``config.batch_size``
+    grasps of one object (with early rejection at ``config.prune_steps``).
 
     Args:
         hand, obj: the hand and the object (object frame = the mesh frame); ``obj`` may be a
@@ -199,6 +242,9 @@ def synthesise(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, *, ge
         generator: the only source of randomness (object points, initial poses, contacts, acceptance).
         problem: a prebuilt :class:`SynthesisProblem` for this hand, object and config (else built here).
         profile: also return per-stage wall seconds (fk, contacts, each term, backward) in ``timings``.
+            Results are on the CPU; the run is on ``problem.device`` (build the problem with
+            ``device=`` to use a GPU; the random draws stay on the generator's CPU, so a device
+            run draws the same numbers as a CPU run).
         start: ``config.batch_size`` grasps of ``hand`` (object frame) to start from instead of
             the random initialisation.
     """
@@ -218,13 +264,19 @@ def synthesise(hand: HandModel, obj: ObjectModel, config: SynthesisConfig, *, ge
     began = time.perf_counter()
     state = initial_state(problem, generator, timings=timings, start=start)
     log = {n: [state.terms[n].mean()] for n in TERM_NAMES} | {"total": [state.energy.mean()], "accept": []}
-    for step in range(config.iterations):
+    kept = torch.arange(state.energy.shape[0], device=problem.device)
+    prune = set(config.prune_steps)
+    for step in range(config.first_step, config.iterations):
+        if step in prune:
+            rows = lowest_energy(state.energy, config.prune_keep)
+            state, kept = state.select(rows), kept[rows]
         accept = anneal_step(problem, state, step, generator, timings)
         for n in TERM_NAMES:
             log[n].append(state.terms[n].mean())
         log["total"].append(state.energy.mean())
         log["accept"].append(accept.float().mean())
-    seconds = time.perf_counter() - began
-    rotation, translation, joints = decode(state.x, config)
-    return SynthesisResult(rotation, translation, joints, state.contact_index, state.terms, state.energy,
-                           {n: torch.stack(v) for n, v in log.items()}, seconds, timings or {})
+    rotation, translation, joints = (v.cpu() for v in decode(state.x, config))
+    seconds = time.perf_counter() - began  # a device run: copied back to the CPU
+    return SynthesisResult(rotation, translation, joints, state.contact_index.cpu(),
+                           {n: t.cpu() for n, t in state.terms.items()}, state.energy.cpu(),
+                           {n: torch.stack(v).cpu() for n, v in log.items()}, seconds, timings or {}, kept.cpu())

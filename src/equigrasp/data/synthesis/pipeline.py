@@ -21,6 +21,14 @@ exactly what the shard stores), shake-tests every candidate with the shared judg
 
 The seed of an object's run is derived from ``seed`` and the object id (stable across runs and
 machines), so shards do not depend on which worker ran them or in what order.
+
+Shortcuts (issue 16, BENCHMARKS.md "Synthesis"): with ``library`` (a
+:class:`~equigrasp.data.synthesis.flywheel.GraspLibrary`) each round starts from the library's
+passing grasps moved onto the object (``attrs["method"] = "flywheel-annealing"``,
+``attrs["flywheel"]`` names the source folder and objects); ``config.prune_steps`` drops
+candidates early; ``config.judge_below`` judges only candidates of final energy at most that.
+Only judged candidates are stored: ``attrs["synthesised"]`` counts every candidate started,
+``attrs["candidates"]`` every one judged.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ import time
 import zlib
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -42,14 +50,14 @@ from equigrasp.data.synthesis.energy import (
     SynthesisProblem,
     chosen_contacts,
 )
-from equigrasp.data.synthesis.optimise import synthesise
+from equigrasp.data.synthesis.optimise import SynthesisResult, synthesis_device, synthesise
 from equigrasp.errors import InvalidInputError
 from equigrasp.metrics.contact import penetration_depth
 from equigrasp.metrics.forces import hand_q1
 from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object
-from equigrasp.sim import get_preset, judge_grasps
+from equigrasp.sim import DIRECTIONS, get_preset, judge_grasps
 
 
 def object_seed(seed: int, object_id: str) -> int:
@@ -60,7 +68,8 @@ def object_seed(seed: int, object_id: str) -> int:
 def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | None = None, *,
                     seed: int = 0, judge: str = "default", target_passed: int | None = None,
                     max_rounds: int = 1, keep_failed: int | None = None, also_judge: Sequence[str] = (),
-                    obj=None, hand=None, previous: Shard | None = None) -> Shard:
+                    obj=None, hand=None, previous: Shard | None = None, library=None,
+                    device: str | torch.device = "cpu") -> Shard:
     """Synthesise rounds of ``config.batch_size`` grasps of ``hand_name`` on ``object_id`` and
     judge them all, until ``target_passed`` grasps have passed or ``max_rounds`` rounds are done.
 
@@ -81,6 +90,10 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
             smaller ``target_passed`` or ``max_rounds``: its rounds are kept and the run goes on
             from the next one. Round r depends only on (seed, object, r), so the result equals
             a fresh run with the new limits (tested), only sooner.
+        library: a :class:`~equigrasp.data.synthesis.flywheel.GraspLibrary`: start every round
+            from its grasps (the flywheel) instead of the random initialisation.
+        device: where the optimiser runs (:func:`~equigrasp.data.synthesis.optimise.synthesis_device`;
+            the draws and the judge stay on the CPU).
     """
     config = SynthesisConfig() if config is None else config
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
@@ -92,9 +105,13 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
     obj = load_object(object_id) if obj is None else obj
     base = object_seed(seed, object_id)
     generator = torch.Generator().manual_seed(base)
-    problem = SynthesisProblem.build(hand, obj, config, generator)
+    device = synthesis_device(device)
+    problem = SynthesisProblem.build(hand, obj, config, generator, device=device)
+    pool, flywheel = library.pool(object_id, obj) if library is not None else (None, None)
+    if flywheel is not None:
+        flywheel = {"from": str(library.root)} | flywheel
     rounds: list[Shard] = [] if previous is None else [_check_previous(previous, object_id, base, config, judge,
-                                                                        also_judge)]
+                                                                        also_judge, flywheel)]
     kept_before = None if previous is None else previous.attrs.get("keep_failed")
     if kept_before is not None:  # a thinned shard stays thinned; what it dropped cannot come back
         if keep_failed is not None and keep_failed > kept_before:
@@ -105,16 +122,22 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
     while done < max_rounds and not (target_passed is not None and
                                      sum(int(r.success.sum()) for r in rounds) >= target_passed):
         generator = torch.Generator().manual_seed(base + done)
-        rounds.append(_round(hand_name, hand, obj, object_id, problem, generator, judge, also_judge))
+        start = None if pool is None else library.starts(object_id, obj, hand, config, generator, pool)
+        rounds.append(_round(hand_name, hand, obj, object_id, problem, generator, judge, also_judge, start))
         done += 1
-    attrs = {"method": "dexgraspnet-annealing", "hand": hand_name, "seed": int(seed), "object_seed": base,
-             "judge": judge, "synthesis": asdict(config), "rounds": done,
+    attrs = {"method": "dexgraspnet-annealing" if flywheel is None else "flywheel-annealing", "hand": hand_name,
+             "seed": int(seed), "object_seed": base, "judge": judge, "synthesis": config.record(), "rounds": done,
              "target_passed": target_passed, "max_rounds": int(max_rounds)}
+    if flywheel is not None:
+        attrs["flywheel"] = flywheel
+    if device.type != "cpu":
+        attrs["device"] = str(device)
     if also_judge:
         attrs["also_judge"] = list(also_judge)
     for key in ("synth_seconds", "judge_seconds", "seconds"):
         attrs[key] = sum(r.attrs[key] for r in rounds)
     attrs["candidates"] = sum(r.candidates for r in rounds)  # all judged, also those a thinned shard dropped
+    attrs["synthesised"] = sum(int(r.attrs.get("synthesised", r.candidates)) for r in rounds)
     attrs["reasons"] = dict(sum((Counter(r.reason_counts()) for r in rounds), Counter()))
     if also_judge:
         attrs["judge_passed"] = {p: sum(r.judge_counts()[p] for r in rounds) for p in also_judge}
@@ -151,12 +174,14 @@ def judge_metrics(grasp: Grasp, obj, presets: Sequence[str], *, hand) -> tuple[d
 
 
 def _check_previous(previous: Shard, object_id: str, base: int, config: SynthesisConfig, judge: str,
-                    also_judge: tuple[str, ...]) -> Shard:
-    """``previous`` must come from the same object, seed, config and judges (else its rounds differ)."""
+                    also_judge: tuple[str, ...], flywheel: dict | None = None) -> Shard:
+    """``previous`` must come from the same object, seed, config, judges and flywheel sources
+    (else its rounds differ)."""
     attrs = previous.attrs
-    same = (attrs.get("object_seed") == base and attrs.get("synthesis") == json.loads(json.dumps(asdict(config)))
+    same = (attrs.get("object_seed") == base and attrs.get("synthesis") == json.loads(json.dumps(config.record()))
             and attrs.get("judge") == judge and previous.grasp.object_id == object_id
-            and tuple(attrs.get("also_judge", ())) == also_judge)
+            and tuple(attrs.get("also_judge", ())) == also_judge
+            and attrs.get("flywheel") == json.loads(json.dumps(flywheel)))
     if not same or not isinstance(attrs.get("rounds"), int):
         raise InvalidInputError(f"the earlier shard of {object_id} was made with other options (seed, synthesis "
                                 "config or judges); it cannot be extended, build it again")
@@ -164,12 +189,15 @@ def _check_previous(previous: Shard, object_id: str, base: int, config: Synthesi
 
 
 def _round(hand_name: str, hand, obj, object_id: str, problem: SynthesisProblem, generator: torch.Generator,
-           judge: str, also_judge: tuple[str, ...] = ()) -> Shard:
-    """One batch: synthesise, clip joints, round to float32, judge, measure."""
+           judge: str, also_judge: tuple[str, ...] = (), start: Grasp | None = None) -> Shard:
+    """One batch: synthesise (from ``start`` if given), keep the candidates the energy gate lets
+    through, clip joints, round to float32, judge, measure."""
     config = problem.config
-    start = time.perf_counter()
-    result = synthesise(hand, obj, config, generator=generator, problem=problem)
-    synth_seconds = time.perf_counter() - start
+    began = time.perf_counter()
+    result = synthesise(hand, obj, config, generator=generator, problem=problem, start=start)
+    synth_seconds = time.perf_counter() - began
+    if config.judge_below is not None:
+        result = _gated(result, result.energy <= config.judge_below)
 
     limits = hand.joint_limits.to(result.joints.dtype)
     joints = torch.minimum(torch.maximum(result.joints, limits[:, 0]), limits[:, 1])
@@ -180,25 +208,40 @@ def _round(hand_name: str, hand, obj, object_id: str, problem: SynthesisProblem,
                   tuple(hand.joint_names), contacts=on_surface.float(), normals=normals.float(),
                   object_id=object_id)
 
-    start = time.perf_counter()
-    verdicts = judge_grasps(grasp, obj, judge, hand=hand, backend="serial")
-    judge_seconds = time.perf_counter() - start
+    began = time.perf_counter()
+    verdicts = judge_grasps(grasp, obj, judge, hand=hand, backend="serial") if len(grasp) else []
+    judge_seconds = time.perf_counter() - began
     preset = get_preset(judge)
     metrics = {
         "energy": result.energy.numpy(),
         **{f"energy_{n}": result.terms[n].numpy() for n in TERM_NAMES},
         "penetration": penetration_depth(hand, obj, grasp).numpy(),
         "q1": hand_q1(hand, obj, grasp, friction=preset.friction[0]),
-        "closing_displacement": np.array([v.closing_displacement for v in verdicts]),
-        "shake_displacement": np.stack([v.displacements for v in verdicts]),
-        "shake_rotation": np.stack([v.rotations for v in verdicts]),
-        "shake_passed": np.stack([v.passed for v in verdicts]).astype(np.float32),
+        "closing_displacement": np.array([v.closing_displacement for v in verdicts], dtype=np.float64),
+        "shake_displacement": _rows([v.displacements for v in verdicts]),
+        "shake_rotation": _rows([v.rotations for v in verdicts]),
+        "shake_passed": _rows([v.passed for v in verdicts]).astype(np.float32),
     }
     extra, extra_seconds = judge_metrics(grasp, obj, also_judge, hand=hand)
     metrics |= extra
     attrs = {"synth_seconds": synth_seconds, "judge_seconds": judge_seconds,
-             "seconds": synth_seconds + judge_seconds + sum(extra_seconds.values())}
+             "seconds": synth_seconds + judge_seconds + sum(extra_seconds.values()),
+             "synthesised": config.batch_size}
     if also_judge:
         attrs["also_judge_seconds"] = extra_seconds
-    return Shard(grasp, np.array([v.success for v in verdicts]), tuple(v.reason for v in verdicts),
+    return Shard(grasp, np.array([v.success for v in verdicts], dtype=bool), tuple(v.reason for v in verdicts),
                  metrics, attrs)
+
+
+def _rows(values: list[np.ndarray]) -> np.ndarray:
+    """(B, 6) stacked per-direction values; (0, 6) for no grasps."""
+    return np.stack(values) if values else np.zeros((0, len(DIRECTIONS)))
+
+
+def _gated(result: SynthesisResult, judged: torch.Tensor) -> SynthesisResult:
+    """``result`` with only the rows where ``judged`` (B,) bool (history and timings kept)."""
+    rows = torch.nonzero(judged).flatten()
+    kept = result.kept[rows] if result.kept is not None else rows
+    return replace(result, rotation=result.rotation[rows], translation=result.translation[rows],
+                   joints=result.joints[rows], contact_index=result.contact_index[rows],
+                   terms={n: t[rows] for n, t in result.terms.items()}, energy=result.energy[rows], kept=kept)

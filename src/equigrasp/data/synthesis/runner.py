@@ -36,7 +36,6 @@ import os
 import sys
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -53,6 +52,7 @@ from equigrasp.data.shards import (
     write_shard,
 )
 from equigrasp.data.synthesis.config import SynthesisConfig
+from equigrasp.data.synthesis.optimise import synthesis_device
 from equigrasp.data.synthesis.selection import build_objects, select_objects  # noqa: F401 (select_objects: re-exported)
 from equigrasp.errors import EquigraspError, InvalidInputError
 from equigrasp.progress import Progress
@@ -60,9 +60,10 @@ from equigrasp.progress import Progress
 
 def synthesise_object(hand_name: str, object_id: str, out: str, config: SynthesisConfig | None,
                       seed: int, judge: str, target_passed: int | None = None, max_rounds: int = 1,
-                      keep_failed: int | None = None, also_judge: Sequence[str] = (), extend: bool = False) -> dict:
-    """One task: make the object's shard (``extend``: top up the one in ``out``) and write it;
-    returns its index entry."""
+                      keep_failed: int | None = None, also_judge: Sequence[str] = (),
+                      flywheel_from: str | None = None, device: str = "cpu", extend: bool = False) -> dict:
+    """One task: make the object's shard (``extend``: top up the one in ``out``; ``flywheel_from``:
+    start from that dataset's training grasps) and write it; returns its index entry."""
     import torch
 
     torch.set_num_threads(1)  # a worker's own process (run_synthesis restores it when run in the caller's)
@@ -82,12 +83,14 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
         if keep_failed is not None:
             shard = thin_failed(shard, keep_failed)
     else:
+        from equigrasp.data.synthesis.flywheel import GraspLibrary
         from equigrasp.data.synthesis.pipeline import dexterous_shard
 
         previous = read_shard(shard_path(out, object_id)) if extend else None
+        library = None if flywheel_from is None else GraspLibrary(flywheel_from)
         shard = dexterous_shard(hand_name, object_id, config or SynthesisConfig(), seed=seed, judge=judge,
                                 target_passed=target_passed, max_rounds=max_rounds, keep_failed=keep_failed,
-                                also_judge=also_judge, previous=previous)
+                                also_judge=also_judge, previous=previous, library=library, device=device)
     write_shard(shard_path(out, object_id), shard)
     return {"object_id": object_id, "grasps": len(shard.grasp), "candidates": shard.candidates,
             "passed": int(shard.success.sum()), "judge_passed": shard.judge_counts() or {},
@@ -122,7 +125,7 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
 
 # What a resumed run must share with the shards already in its folder; the limits may only grow.
 _BUILD_KEYS = ("hand", "seed", "judge", "synthesis", "splits_from")
-_BUILD_DEFAULTS = {"also_judge": []}  # compared also with an index written before the key existed
+_BUILD_DEFAULTS = {"also_judge": [], "flywheel_from": None}  # compared also with an index written before the key existed
 _LIMIT_KEYS = ("target_passed", "max_rounds")
 _SHRINK_KEYS = ("keep_failed",)  # may only shrink: what a thinned shard dropped cannot come back
 
@@ -131,8 +134,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
                   target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
                   scales: Sequence[float] = (), also_judge: Sequence[str] = (),
-                  splits_from: str | os.PathLike | None = None,
-                  workers: int | None = None, ray_address: str | None = None,
+                  splits_from: str | os.PathLike | None = None, flywheel_from: str | os.PathLike | None = None,
+                  device: str = "cpu", workers: int | None = None, ray_address: str | None = None,
                   info: dict | None = None, stream=None) -> dict:
     """Make the shards of every selected object not yet in ``out``; returns the index.
 
@@ -149,6 +152,12 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         splits_from: a dataset folder whose base objects keep their split here (test stays
             test); with it or with scales the splits are made over base objects
             (:func:`~equigrasp.data.splits.grouped_splits`) and ``subsets.json`` is written.
+        flywheel_from: a dataset folder whose training objects' passing grasps start every
+            candidate (:mod:`~equigrasp.data.synthesis.flywheel`; use a preset made for it, e.g.
+            ``flywheel``). It must not be ``out`` itself (its objects change as the build runs).
+        device: where the dexterous optimiser runs (``cpu``, the reference, or ``cuda[:N]``: then
+            use one worker per GPU and a larger ``config.batch_size``); not a build option (a
+            resume may use another device).
         target_passed, max_rounds: dexterous hands synthesise rounds of ``config.batch_size``
             per object until ``target_passed`` passed or ``max_rounds`` rounds ran.
         keep_failed: keep every passing candidate and only the first this many failing ones per
@@ -177,13 +186,20 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         raise InvalidInputError(f"workers must be >= 1, got {workers}")
     ids, scales, out_of_range = build_objects(hand_name, objects, scales)
     earlier = _earlier_splits(splits_from) if splits_from is not None else None
+    if flywheel_from is not None:
+        _check_flywheel(hand_name, flywheel_from, out)
+    elif hand_name != "panda" and config is not None and config.first_step > 0:
+        raise InvalidInputError(f"the synthesis config starts its schedule at step {config.first_step}, which needs "
+                                "starts from solved objects: give --flywheel-from DIR (e.g. datasets/shadow-v1)")
+    device = str(synthesis_device(device))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge, "also_judge": also_judge,
             "scales": scales, "splits_from": None if splits_from is None else str(splits_from),
+            "flywheel_from": None if flywheel_from is None else str(flywheel_from),
             "target_passed": target_passed, "max_rounds": max_rounds, "keep_failed": keep_failed,
             "out_of_range": out_of_range,
-            "synthesis": asdict(config or SynthesisConfig()) if hand_name != "panda" else None} | (info or {})
+            "synthesis": (config or SynthesisConfig()).record() if hand_name != "panda" else None} | (info or {})
     stream = sys.stderr if stream is None else stream
     with _folder_lock(out):
         done = finished_objects(out)
@@ -206,7 +222,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
               f"{len(todo) - len(short)} to make, {len(short)} to top up"
               + (f", {thinned} thinned to {keep_failed} failing grasps" if thinned else "") + f" -> {out}", file=stream)
-        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed, also_judge)
+        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed, also_judge,
+                meta["flywheel_from"], device)
         progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
         failed: dict[str, str] = {}
         if ray_address is not None:
@@ -222,6 +239,21 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
 
 class SynthesisFailed(EquigraspError):
     """Some objects of a run failed (the others were written); the message names them."""
+
+
+def _check_flywheel(hand_name: str, root: str | os.PathLike, out: str | os.PathLike) -> None:
+    """A flywheel source must be another dataset folder, of the same hand, with training grasps."""
+    from equigrasp.data.synthesis.flywheel import GraspLibrary
+
+    if hand_name == "panda":
+        raise InvalidInputError("--flywheel-from works for the dexterous hands; panda samples antipodal grasps")
+    if Path(root).resolve() == Path(out).resolve():
+        raise InvalidInputError(f"--flywheel-from {root} is the folder being built; its objects change while it "
+                                "runs, so the shards would depend on the order they were made in: give another "
+                                "(finished) dataset folder")
+    library = GraspLibrary(root)
+    if library.hand not in (None, hand_name):
+        raise InvalidInputError(f"--flywheel-from {root} holds {library.hand!r} grasps, not {hand_name!r}")
 
 
 def _earlier_splits(root: str | os.PathLike) -> dict[str, list[str]]:
