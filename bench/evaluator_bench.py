@@ -15,7 +15,9 @@ on the cloud the model sampled from (the dataset cloud, the model's ``num_points
 
 Prints a Markdown table (success and clean success, penetration <= 5 mm, of the top ``k``; the
 dexgraspbench verdict of the same grasps) pooled over the objects of ``--split``, the evaluator's
-ROC AUC within objects, and the evaluator's time per grasp.
+ROC AUC within objects, and the evaluator's time per grasp. ``--polish STEPS`` adds each
+ranking's top ``k`` polished against the cloud (:func:`equigrasp.methods.refine.refine`) and
+judged again (both presets): rank first, then polish only the few grasps that are kept.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def main() -> int:
     from equigrasp.hands import get_hand
     from equigrasp.methods.evaluator_training import auc_within
     from equigrasp.methods.refine import energy_scores
-    from equigrasp.pretrained import load
+    from equigrasp.pretrained import load_evaluator
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--evaluator", default="evaluator-shadow")
@@ -45,17 +47,19 @@ def main() -> int:
     parser.add_argument("--split", default="test")
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--points", type=int, default=2048, help="cloud points the model sampled from (2048)")
+    parser.add_argument("--polish", type=int, default=0, help="also polish each top k this many steps and judge")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    evaluator = load(args.evaluator)
+    evaluator = load_evaluator(args.evaluator)
     index = load_index(args.samples)["objects"]
     ids = [i for i in sorted(load_splits(args.samples)[args.split]) if i in index]
     clouds = ObjectClouds(None, args.points)
     hand = get_hand(evaluator.config.hand)
+    names = ("none", "energy", "evaluator")
     rows = {name: {"success": [], "clean": [], "dexgraspbench": [], "penetration": []}
-            for name in ("none", "energy", "evaluator")}
+            for name in names + tuple(f"{n}+polish" for n in names if args.polish)}
     best, all_success, aucs = [], [], {"energy": ([], [], []), "evaluator": ([], [], [])}
     seconds, scored = 0.0, 0
     for object_id in ids:
@@ -80,6 +84,10 @@ def main() -> int:
             if name in aucs:
                 for part, value in zip(aucs[name], (s, success, [object_id] * len(s))):
                     part.extend(np.asarray(value).tolist())
+            if args.polish:
+                polished = polish(grasps[top.tolist()], cloud, hand, args.polish)
+                for key, value in judged(polished, object_id, hand).items():
+                    rows[f"{name}+polish"][key].append(value)
         best.append(min(1.0, success.sum() / args.k))
         all_success.append(success.mean())
     figures = {name: {k: float(np.nanmean(v)) for k, v in row.items()} for name, row in rows.items()}
@@ -92,7 +100,7 @@ def main() -> int:
     print(f"{args.split}: {len(ids)} objects, top {args.k} of each object's {len(grasps)} samples")
     print("| ranking | success | clean | dexgraspbench | penetration (mm) | AUC within objects |")
     print("|---|---|---|---|---|---|")
-    for name in ("none", "energy", "evaluator"):
+    for name in rows:
         f = figures[name]
         auc = f"{f['auc']:.3f}" if "auc" in f else "-"
         print(f"| {name} | {100 * f['success']:.1f} % | {100 * f['clean']:.1f} % | {100 * f['dexgraspbench']:.1f} % | "
@@ -104,6 +112,26 @@ def main() -> int:
         with open(args.out, "w") as f:
             json.dump(figures, f, indent=1)
     return 0
+
+
+def polish(grasps, cloud, hand, steps: int):
+    import dataclasses
+
+    from equigrasp.methods.refine import REFINE_CONFIG, refine
+
+    config = dataclasses.replace(REFINE_CONFIG, iterations=steps)
+    return refine(grasps, cloud, hand, config, generator=torch.Generator().manual_seed(0))
+
+
+def judged(grasps, object_id: str, hand) -> dict:
+    from equigrasp.sim import judge_grasps
+
+    default = judge_grasps(grasps, object_id, "default", hand=hand, backend="serial")
+    dgb = judge_grasps(grasps, object_id, "dexgraspbench", hand=hand, backend="serial")
+    ok = np.array([v.success for v in default])
+    pen = np.array([v.penetration for v in default])
+    return {"success": ok.mean(), "clean": (ok & (pen <= CLEAN_M)).mean(),
+            "dexgraspbench": np.mean([v.success for v in dgb]), "penetration": 1e3 * pen.mean()}
 
 
 if __name__ == "__main__":

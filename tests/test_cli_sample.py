@@ -102,3 +102,22 @@ def test_sample_ranks_by_the_evaluator_the_energy_or_not_at_all(model_dir, tmp_p
     assert "not a grasp evaluator" in capsys.readouterr().err
     assert main(common + ["--model", str(evaluator_dir), "--out", str(tmp_path / "x.h5")]) == 2
     assert "is a grasp evaluator, not a grasp generator" in capsys.readouterr().err
+
+
+def test_sample_keeps_the_best_of_more_candidates_and_polishes_only_those(model_dir, tmp_path, capsys):
+    common = ["sample", "--model", str(model_dir), "--object", "primitives/sphere_r040", "--seed", "4",
+              "--rank", "energy"]
+    assert main(common + ["--num", "6", "--out", str(tmp_path / "all.h5")]) == 0
+    assert main(common + ["--num", "2", "--candidates", "6", "--out", str(tmp_path / "best.h5")]) == 0
+    everything, best = Grasp.load(tmp_path / "all.h5"), Grasp.load(tmp_path / "best.h5")
+    assert len(best) == 2
+    torch.testing.assert_close(best.translation, everything.translation[:2])  # the same draws, the best two
+    assert main(common + ["--num", "2", "--candidates", "6", "--refine", "3", "--out", str(tmp_path / "pol.h5")]) == 0
+    polished = Grasp.load(tmp_path / "pol.h5")
+    assert len(polished) == 2 and torch.equal(polished.scores, best.scores)  # ranked before the polish
+    assert not torch.equal(polished.joints, best.joints)
+    capsys.readouterr()
+    assert main(common + ["--num", "4", "--candidates", "3", "--out", str(tmp_path / "x.h5")]) == 2
+    assert "--candidates must be an integer from --num (4)" in capsys.readouterr().err
+    assert main(common[:-2] + ["--rank", "none", "--num", "2", "--candidates", "3", "--out", str(tmp_path / "x.h5")]) == 2
+    assert "needs a ranking" in capsys.readouterr().err

@@ -353,3 +353,13 @@ def test_a_view_that_sees_nothing_is_retried_then_reported(root, monkeypatch):
     with pytest.raises(InvalidInputError, match="none of 8 random views"):
         ds[0]
     assert len(calls) == 8 and not np.allclose(calls[0], calls[1])
+
+
+def test_a_label_function_decides_what_counts_as_success(root):
+    flipped = GraspDataset(root, "train", num_points=N, passed_only=False, label=lambda shard: ~shard.success)
+    plain = GraspDataset(root, "train", num_points=N, passed_only=False)
+    assert torch.equal(flipped._success, ~plain._success)
+    kept = GraspDataset(root, "train", num_points=N, label=lambda shard: ~shard.success)  # passed_only follows it
+    assert len(kept) == int((~plain._success).sum()) and bool(kept._success.all())
+    with pytest.raises(InvalidInputError, match="one bool per grasp"):
+        GraspDataset(root, "train", num_points=N, label=lambda shard: shard.success[:1])

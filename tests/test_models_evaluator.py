@@ -145,3 +145,18 @@ def test_training_refuses_data_without_negatives(tmp_path):
     build_dataset(tmp_path, labels={"primitives/sphere_r040": [1, 1, 1, 1]}, splits={"train": ["primitives/sphere_r040"]})
     with pytest.raises(InvalidInputError, match="only passing"):
         train_evaluator([tmp_path], tmp_path / "run", TINY, TrainConfig(steps=1, batch_size=2), log=None)
+
+
+def test_clean_labels_add_the_penetration_bound():
+    from equigrasp.data.shards import Shard
+
+    g = grasps(4)
+    g = g.__class__(g.hand, g.rotation, g.translation, g.joints, g.joint_names, object_id="primitives/sphere_r040")
+    shard = Shard(g, np.array([True, True, False, True]), ("p",) * 4,
+                  {"penetration": np.array([0.001, 0.008, 0.0, 0.005], dtype=np.float32)})
+    assert EvaluatorConfig().labels(shard).tolist() == [True, True, False, True]
+    assert EvaluatorConfig(max_penetration=0.005).labels(shard).tolist() == [True, False, False, True]
+    with pytest.raises(InvalidInputError, match="no penetration metric"):
+        EvaluatorConfig(max_penetration=0.005).labels(Shard(g, shard.success, shard.reason))
+    with pytest.raises(InvalidInputError, match="max_penetration"):
+        EvaluatorConfig(max_penetration=5)

@@ -38,10 +38,11 @@ RANKINGS = ("auto", "evaluator", "energy", "none")
 def sample_grasps(object_ref: str | None, model_ref: str | None = None, num: int = 64, *, seed: int = 0,
                   points: int | None = None, refine_steps: int = 0, units: str = "auto",
                   intrinsics: str | None = None, mask: str | None = None, hand: str | None = None,
-                  method: str | None = None, rank: str = "auto", evaluator: str | None = None):
+                  method: str | None = None, rank: str = "auto", evaluator: str | None = None,
+                  candidates: int | None = None):
     """(grasps, object input, seconds): ``num`` grasps for the object (its frame), scored and best
-    first (:func:`score_and_sort` with ``rank`` and ``evaluator``); ``seconds`` is the sampling
-    time alone.
+    first (:func:`score_and_sort` with ``rank`` and ``evaluator``; with ``candidates``, the best
+    ``num`` of that many: :func:`sample_for`); ``seconds`` is the sampling time alone.
 
     ``object_ref`` is anything :func:`~equigrasp.objects.inputs.load_input` reads (an id, a mesh,
     a cloud, a depth image with ``intrinsics``); ``model_ref`` None picks the shipped model of
@@ -53,6 +54,7 @@ def sample_grasps(object_ref: str | None, model_ref: str | None = None, num: int
     require(isinstance(num, int) and num >= 1, f"--num must be a positive integer, got {num!r}")
     require(num <= MAX_NUM, f"--num is at most {MAX_NUM:,} per call, got {num:,}; call again with other seeds")
     require(refine_steps >= 0, f"--refine must be >= 0 steps, got {refine_steps}")
+    check_candidates(candidates, num, rank)
     check_rank(rank, evaluator)
     model_ref = model_ref or default_model(method, hand)
     model = load(model_ref)
@@ -61,8 +63,17 @@ def sample_grasps(object_ref: str | None, model_ref: str | None = None, num: int
     given = load_input(object_ref, points=points or model_points(model), generator=generator, units=units,
                        intrinsics=intrinsics, mask=mask)
     grasps, seconds = sample_for(model, given, num, generator, refine_steps=refine_steps, rank=rank,
-                                 evaluator=evaluator)
+                                 evaluator=evaluator, candidates=candidates)
     return grasps, given, seconds
+
+
+def check_candidates(candidates: int | None, num: int, rank: str) -> None:
+    """A clear error unless ``candidates`` is None or a count in [num, MAX_NUM] with a ranking."""
+    if candidates is None:
+        return
+    require(isinstance(candidates, int) and not isinstance(candidates, bool) and num <= candidates <= MAX_NUM,
+            f"--candidates must be an integer from --num ({num}) to {MAX_NUM:,}, got {candidates!r}")
+    require(rank != "none", "--candidates keeps the best-ranked grasps; it needs a ranking, not --rank none")
 
 
 def check_hand(model, hand: str | None, name) -> None:
@@ -83,18 +94,41 @@ def model_points(model) -> int:
 
 
 def sample_for(model, given, num: int, generator: torch.Generator, *, refine_steps: int = 0, rank: str = "auto",
-               evaluator: str | None = None):
+               evaluator: str | None = None, candidates: int | None = None):
     """(grasps, seconds): ``num`` grasps of ``model`` for an :class:`~equigrasp.objects.inputs.ObjectInput`,
     optionally refined (``refine_steps`` of :mod:`equigrasp.methods.refine`), scored and best first
-    (``rank``, ``evaluator``: :func:`score_and_sort`); ``seconds`` is the sampling time alone."""
-    from equigrasp.methods.refine import REFINE_CONFIG, Refined
+    (``rank``, ``evaluator``: :func:`score_and_sort`); ``seconds`` is the sampling time alone.
 
+    With ``candidates``: draw that many, rank them, keep the best ``num``, and only then refine
+    those (they keep their rank and score): ranking first and polishing only the kept grasps
+    is what measures best (BENCHMARKS.md, "The grasp evaluator") and costs ``num`` polishes,
+    not ``candidates``."""
+    from equigrasp.methods.refine import REFINE_CONFIG, Refined, refine
+
+    check_candidates(candidates, num, rank)
+    if candidates is not None:
+        start = time.perf_counter()
+        grasps = model.sample(given.cloud, candidates, generator=generator)
+        seconds = time.perf_counter() - start
+        grasps = dataclasses.replace(grasps, object_id=given.name)
+        kept = score_and_sort(grasps, given.cloud, generator, rank=rank, evaluator=evaluator)[:num]
+        if refine_steps:
+            polished = refine(kept, given.cloud, _hand_of(kept),
+                              dataclasses.replace(REFINE_CONFIG, iterations=refine_steps), generator=generator)
+            kept = dataclasses.replace(polished, scores=kept.scores, object_id=given.name)
+        return kept, seconds
     source = model if refine_steps == 0 else Refined(model, dataclasses.replace(REFINE_CONFIG, iterations=refine_steps))
     start = time.perf_counter()
     grasps = source.sample(given.cloud, num, generator=generator)
     seconds = time.perf_counter() - start
     grasps = dataclasses.replace(grasps, object_id=given.name)
     return score_and_sort(grasps, given.cloud, generator, rank=rank, evaluator=evaluator), seconds
+
+
+def _hand_of(grasps):
+    from equigrasp.hands import get_hand
+
+    return get_hand(grasps.hand)
 
 
 # --------------------------------------------------------------------------- rank

@@ -8,7 +8,8 @@ The object is a built-in id, a mesh, a point cloud or a depth image with its int
 best first. ``--rank`` picks the score: ``evaluator`` (the shared grasp evaluator's probability
 of passing the judge, :mod:`equigrasp.models.evaluator`), ``energy`` (minus the synthesis energy
 against the cloud) or ``none`` (the model's order); ``auto``, the default, is the evaluator where
-one is shipped for the hand, else the energy. ``--refine K`` polishes the sampled grasps with K
+one is shipped for the hand, else the energy. ``--candidates N`` draws N grasps, ranks them and
+keeps the best ``--num`` (then ``--refine`` polishes only those). ``--refine K`` polishes the sampled grasps with K
 steps of the synthesis energy against that cloud (:mod:`equigrasp.methods.refine`: small steps
 that never make a grasp worse).
 ``--judge`` then runs the shake test (meshes only) and writes its report beside the file.
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     grasps, given, seconds = api.sample_grasps(
         args.object, args.model, args.num, seed=args.seed, points=args.points, refine_steps=args.refine,
         units=args.units, intrinsics=args.intrinsics, mask=args.mask, hand=args.hand, method=args.method,
-        rank=args.rank, evaluator=args.evaluator)
+        rank=args.rank, evaluator=args.evaluator, candidates=args.candidates)
     if args.judge and given.object is None:
         raise InvalidInputError(f"--judge simulates the object, which needs its mesh; {args.object} is a {given.kind} "
                                 "(sample without --judge, or give the mesh)")
@@ -80,6 +81,9 @@ def add_parser(sub) -> None:
     p.add_argument("--intrinsics", default=None, help="camera intrinsics JSON for a depth image (fx fy cx cy)")
     p.add_argument("--mask", default=None, help="object mask for a depth image (non-zero pixels are the object)")
     p.add_argument("--num", type=int, default=64, help="grasps (64)")
+    p.add_argument("--candidates", type=int, default=None,
+                   help="draw this many, rank them and keep the best --num; --refine then polishes only those "
+                        "(default: draw --num)")
     p.add_argument("--out", default="grasps.h5", help="grasp file to write (grasps.h5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cloud and the sampler (0)")
     p.add_argument("--points", type=int, default=None, help="cloud points (default: the model's)")

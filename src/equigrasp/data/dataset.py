@@ -42,7 +42,7 @@ from equigrasp.data.augment import (
     partial_view,
     stable_seed,
 )
-from equigrasp.data.shards import load_index, read_shard, shard_stem
+from equigrasp.data.shards import Shard, load_index, read_shard, shard_stem
 from equigrasp.errors import InvalidInputError, UnknownNameError, require
 from equigrasp.grasp import Grasp
 from equigrasp.objects import ObjectModel, load_object
@@ -221,6 +221,10 @@ class GraspDataset(torch.utils.data.Dataset):
         object_loader: object id -> ObjectModel (default: the built-in object sets).
         cache_dir: where object clouds are cached (default :func:`~equigrasp.objects.cache_dir`;
             None: memory only). Reading a dataset never writes into its folder.
+        label: what counts as success: a function of a :class:`~equigrasp.data.shards.Shard`
+            returning its (B,) bool labels (None: ``shard.success``, the judge's verdict);
+            ``passed_only`` keeps the grasps it labels True. E.g. a verdict with a penetration
+            bound, or another judge's ``judge_<preset>`` metric.
 
     Items (``__getitem__``): ``points`` (N, 3) float32 and ``normals`` (N, 3) float32 unit, item
     frame; ``grasp``: a Grasp of batch 1 (float32, item frame); ``success``: bool tensor ();
@@ -233,7 +237,8 @@ class GraspDataset(torch.utils.data.Dataset):
                  passed_only: bool = True, augment: Augmentation | None = None, partial_view: bool = False,
                  center: bool = True, seed: int = 0, grasp_fraction: float = 1.0,
                  object_loader: Callable[[str], ObjectModel] = load_object,
-                 cache_dir: str | os.PathLike | None | object = _USER_CACHE) -> None:
+                 cache_dir: str | os.PathLike | None | object = _USER_CACHE,
+                 label: Callable[[Shard], np.ndarray] | None = None) -> None:
         self.root = Path(root)
         require(isinstance(grasp_fraction, (int, float)) and 0 < grasp_fraction <= 1,
                 f"grasp_fraction must be in (0, 1], got {grasp_fraction!r}")
@@ -243,7 +248,7 @@ class GraspDataset(torch.utils.data.Dataset):
         self.clouds = ObjectClouds(cache, num_points, seed=seed, loader=object_loader)
         require(augment is None or isinstance(augment, Augmentation),
                 f"augment must be an Augmentation or None, got {type(augment).__name__}")
-        self.split, self.passed_only, self.augment = split, passed_only, augment
+        self.split, self.passed_only, self.augment, self.label = split, passed_only, augment, label
         self.partial_view, self.center, self.seed, self.epoch = partial_view, center, seed, 0
         wanted = sorted(index["objects"]) if split is None else split_objects(self.root, split)
         present = [i for i in wanted if i in index["objects"]]
@@ -264,13 +269,16 @@ class GraspDataset(torch.utils.data.Dataset):
         for k, object_id in enumerate(object_ids):
             shard = read_shard(self.root / index["objects"][object_id]["file"])
             hands.setdefault((shard.grasp.hand, shard.grasp.joint_names), object_id)
-            keep = np.flatnonzero(shard.success) if self.passed_only else np.arange(len(shard.grasp))
+            success = shard.success if self.label is None else np.asarray(self.label(shard), dtype=bool)
+            require(success.shape == shard.success.shape,
+                    f"label must return one bool per grasp ({shard.success.shape}), got {success.shape} for {object_id}")
+            keep = np.flatnonzero(success) if self.passed_only else np.arange(len(shard.grasp))
             if self.grasp_fraction < 1 and len(keep):
                 order = np.random.default_rng(stable_seed(self.seed, object_id)).permutation(len(keep))
                 keep = np.sort(keep[order[:max(1, math.ceil(self.grasp_fraction * len(keep)))]])
             if len(keep):
                 parts.append(shard.grasp[keep.tolist()].to(torch.float32))
-                labels.append(torch.from_numpy(shard.success[keep]))
+                labels.append(torch.from_numpy(success[keep]))
                 owner.append(torch.full((len(keep),), k, dtype=torch.long))
         if len(hands) > 1:
             found = ", ".join(f"{hand} (e.g. {obj})" for (hand, _), obj in hands.items())

@@ -4,7 +4,9 @@
                     EvaluatorConfig(hand="shadow"), TrainConfig(steps=4000, batch_size=64))
 
 Every labelled grasp of the ``train`` split of each dataset folder (``passed_only=False``: the
-positives and the negatives a shard keeps) is one item; the folders' items are pooled. At every
+positives and the negatives a shard keeps) is one item, labelled by
+:meth:`EvaluatorConfig.labels` (the judge's verdict, or with ``max_penetration`` the clean
+verdict); the folders' items are pooled. At every
 checkpoint the ``val`` split's grasps are scored (fixed clouds and subsamples): ``val/loss``
 (binary cross-entropy, lower is better, selects the kept weights), ``val/accuracy``, ``val/auc``
 (ROC AUC within objects: the probability that a passing grasp of an object outscores a failing
@@ -56,7 +58,7 @@ def train_evaluator(data: Sequence[str | os.PathLike], out: str | os.PathLike, c
 
     data = [Path(d) for d in data]
     require(len(data) >= 1, "train_evaluator needs at least one dataset folder")
-    parts = [GraspDataset(d, "train", num_points=num_points, passed_only=False) for d in data]
+    parts = [GraspDataset(d, "train", num_points=num_points, passed_only=False, label=config.labels) for d in data]
     for d, part in zip(data, parts):
         require(part.hand == config.hand, f"{d} holds {part.hand} grasps, but the evaluator is for {config.hand}")
         if bool(part._success.all()) or not bool(part._success.any()):
@@ -70,7 +72,7 @@ def train_evaluator(data: Sequence[str | os.PathLike], out: str | os.PathLike, c
         log(f"evaluator: {counts}")
     val = None
     if val_split is not None:
-        val = [_val_items(d, val_split, num_points) for d in data if val_split in load_splits(d)]
+        val = [_val_items(d, val_split, num_points, config) for d in data if val_split in load_splits(d)]
         val = [v for v in val if v is not None] or None
     validate = None if val is None else _validator(model, val, collate_grasps)
     fit(model, dataset, train, out, collate_fn=collate_grasps, log=log, validate=validate,
@@ -84,11 +86,11 @@ def train_evaluator(data: Sequence[str | os.PathLike], out: str | os.PathLike, c
     return model
 
 
-def _val_items(data: Path, split: str, num_points: int) -> list[dict] | None:
+def _val_items(data: Path, split: str, num_points: int, config: EvaluatorConfig) -> list[dict] | None:
     from equigrasp.data.dataset import GraspDataset
 
     try:
-        dataset = GraspDataset(data, split, num_points=num_points, passed_only=False)
+        dataset = GraspDataset(data, split, num_points=num_points, passed_only=False, label=config.labels)
     except InvalidInputError:
         return None
     count = min(VAL_ITEMS, len(dataset))

@@ -28,6 +28,7 @@ import os
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import numpy as np
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
@@ -49,13 +50,16 @@ class EvaluatorConfig:
 
     hand: the registered hand it judges. num_points: cloud points it sees (a larger cloud is
     subsampled). local_points: of those, the ones nearest to the hand that the PointNet reads
-    (at most ``num_points``). point_width: PointNet width. width, depth: the head MLP. dropout: in the head
+    (at most ``num_points``). max_penetration: what it predicts: the judge's verdict (None), or
+    the verdict and a penetration at most this (m) ("clean" success: the judge itself lets
+    deeper grasps pass). point_width: PointNet width. width, depth: the head MLP. dropout: in the head
     (training only).
     """
 
     hand: str = "shadow"
     num_points: int = 512
     local_points: int = 128
+    max_penetration: float | None = None
     point_width: int = 128
     width: int = 256
     depth: int = 2
@@ -69,8 +73,22 @@ class EvaluatorConfig:
                     f"EvaluatorConfig.{name} must be an integer in [1, 65536], got {value!r}")
         require(isinstance(self.dropout, (int, float)) and not isinstance(self.dropout, bool)
                 and 0 <= self.dropout < 1, f"EvaluatorConfig.dropout must be in [0, 1), got {self.dropout!r}")
+        require(self.max_penetration is None or (isinstance(self.max_penetration, (int, float))
+                                                 and not isinstance(self.max_penetration, bool)
+                                                 and 0 < self.max_penetration < 1),
+                f"EvaluatorConfig.max_penetration must be None or a depth in (0, 1) m, got {self.max_penetration!r}")
         require(self.local_points <= self.num_points, f"EvaluatorConfig.local_points ({self.local_points}) must "
                 f"be at most num_points ({self.num_points})")
+
+    def labels(self, shard) -> np.ndarray:
+        """(B,) bool: what this evaluator predicts for a dataset shard's grasps (its verdicts, with
+        ``max_penetration`` its ``penetration`` metric too)."""
+        success = np.asarray(shard.success, dtype=bool)
+        if self.max_penetration is None:
+            return success
+        require("penetration" in shard.metrics, f"the shard of {shard.object_id} has no penetration metric, which "
+                                                "max_penetration needs")
+        return success & (np.asarray(shard.metrics["penetration"]) <= self.max_penetration)
 
     @classmethod
     def from_dict(cls, data: dict) -> EvaluatorConfig:
