@@ -2,13 +2,14 @@
 
     python bench/synth_speed.py [--presets quick flywheel] [--objects ID,ID,...]
                                 [--flywheel-from datasets/shadow-v1] [--also-judge dexgraspbench]
-                                [--workers 1] [--out /tmp/synth_speed]
+                                [--out /tmp/synth_speed]
 
 A preset may carry overrides of its fields (``flywheel:first_step=1200``, as in
 bench/synth_throughput.py). Presets whose name starts with ``flywheel`` start from
 ``--flywheel-from``'s training grasps (`equigrasp synth --flywheel-from`); the others from the
-random start. Each preset makes one round per object with every judge, in its own folder under
-OUT (a rerun reuses finished shards: delete OUT to measure again).
+random start. Each preset makes one round per object with every judge (one process, objects
+outermost, presets in turn), in its own folder under OUT (a rerun reuses finished shards: delete
+OUT to measure again).
 
 Per preset: candidates synthesised and judged, passes under each judge, core seconds split into
 synthesis / default judge / further judges, validated grasps per core-second and on two cores
@@ -33,7 +34,7 @@ import numpy as np
 import torch
 
 from equigrasp.data.shards import read_shard, shard_path
-from equigrasp.data.synthesis.runner import run_synthesis
+from equigrasp.data.synthesis.runner import synthesise_object
 from equigrasp.eval.distribution import earth_movers_distance
 from equigrasp.metrics.diversity import diversity
 from synth_throughput import preset_with_overrides
@@ -45,20 +46,33 @@ DEFAULT_OBJECTS = ("household/mug@0.80,shapes/143@1.25,primitives/box_x050_y030_
                    "primitives/sphere_r030@0.80")
 
 
-def run_preset(spec: str, args) -> tuple[dict, dict]:
-    """Build OUT/<spec> and sum its shards; returns the row and each object's passing grasps."""
-    out = Path(args.out) / spec.replace(":", "_").replace(",", "_").replace("=", "")
-    library = args.flywheel_from if spec.startswith("flywheel") else None
-    start = time.perf_counter()
-    run_synthesis(args.hand, args.objects, out, config=preset_with_overrides(spec), workers=args.workers,
-                  also_judge=args.also_judge, flywheel_from=library)
-    wall = time.perf_counter() - start
-    row = {"preset": spec, "wall_s": wall, "synthesised": 0, "judged": 0, "passed": 0,
-           "synth_s": 0.0, "judge_s": 0.0} | {f"passed_{p}": 0 for p in args.also_judge} | {
-           f"{p}_s": 0.0 for p in args.also_judge}
+def folder(args, spec: str) -> Path:
+    return Path(args.out) / spec.replace(":", "_").replace(",", "_").replace("=", "")
+
+
+def make_shards(args) -> None:
+    """One round per object and preset, objects outermost (so a change of machine load hits every
+    preset alike); a shard already in OUT is kept."""
+    for object_id in args.objects.split(","):
+        for spec in args.presets:
+            out = folder(args, spec)
+            if shard_path(out, object_id).is_file():
+                continue
+            library = args.flywheel_from if spec.startswith("flywheel") else None
+            start = time.perf_counter()
+            entry = synthesise_object(args.hand, object_id, str(out), preset_with_overrides(spec), 0, "default",
+                                      also_judge=args.also_judge, flywheel_from=library)
+            print(f"{spec} {object_id}: {entry['passed']}/{entry['candidates']} passed, "
+                  f"{time.perf_counter() - start:.0f} s", flush=True)
+
+
+def preset_row(spec: str, args) -> tuple[dict, dict]:
+    """The sums over a preset's shards, and each object's passing grasps."""
+    row = {"preset": spec, "synthesised": 0, "judged": 0, "passed": 0, "synth_s": 0.0, "judge_s": 0.0} | {
+        f"passed_{p}": 0 for p in args.also_judge} | {f"{p}_s": 0.0 for p in args.also_judge}
     passes = {}
     for object_id in args.objects.split(","):
-        shard = read_shard(shard_path(out, object_id), validate=False)
+        shard = read_shard(shard_path(folder(args, spec), object_id), validate=False)
         a = shard.attrs
         row["synthesised"] += int(a.get("synthesised", a["candidates"]))
         row["judged"] += shard.candidates
@@ -71,7 +85,8 @@ def run_preset(spec: str, args) -> tuple[dict, dict]:
         passes[object_id] = shard.grasp[np.flatnonzero(shard.success).tolist()]
     default_s = row["synth_s"] + row["judge_s"]
     all_s = default_s + sum(row[f"{p}_s"] for p in args.also_judge)
-    row |= {"pass_rate": row["passed"] / max(row["judged"], 1),
+    row |= {"pass_rate_synthesised": row["passed"] / row["synthesised"],
+            "pass_rate_judged": row["passed"] / max(row["judged"], 1),
             "passed_per_core_s_default": row["passed"] / default_s, "passed_per_core_s_all": row["passed"] / all_s,
             "per_s_2_cores_default": 2 * row["passed"] / default_s, "per_s_2_cores_all": 2 * row["passed"] / all_s}
     return row, passes
@@ -85,7 +100,7 @@ def halves(grasp, n: int, generator: torch.Generator):
 
 def diversity_rows(passes: list[dict], presets: list[str], min_passed: int) -> list[dict]:
     """Per preset: means over the objects where every preset has >= min_passed passes."""
-    objects = [o for o in passes[0] if all(len(p[o]) >= min_passed for p in passes)]
+    objects = [o for o in passes[0] if all(len(p[o]) >= max(min_passed, 2) for p in passes)]
     rows = []
     for spec, mine in zip(presets, passes):
         figures = {"joint_std_rad": [], "rotation_diversity_deg": [], "pca_first": [], "self_emd": [],
@@ -114,12 +129,12 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["quick", "flywheel"])
     parser.add_argument("--flywheel-from", default="datasets/shadow-v1")
     parser.add_argument("--also-judge", default="dexgraspbench", help="comma-separated presets ('' for none)")
-    parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--min-passed", type=int, default=8, help="objects with fewer passes are left out of diversity")
     parser.add_argument("--out", default="/tmp/synth_speed")
     args = parser.parse_args()
     args.also_judge = [p for p in args.also_judge.split(",") if p]
-    rows, passes = zip(*(run_preset(spec, args) for spec in args.presets))
+    make_shards(args)
+    rows, passes = zip(*(preset_row(spec, args) for spec in args.presets))
     base = rows[0]["passed_per_core_s_default"]
     for row in rows:
         row["vs_first"] = row["passed_per_core_s_default"] / base if base else math.nan

@@ -33,10 +33,10 @@ def sphere():
 def test_a_config_without_shortcuts_records_what_it_recorded_before_them():
     quick = synthesis_preset("quick")
     record = quick.record()
-    assert not set(SHORTCUT_FIELDS) & set(record) and not quick.uses_shortcuts
+    assert not set(SHORTCUT_FIELDS) & set(record)
     assert record == {k: v for k, v in dataclasses.asdict(quick).items() if k not in SHORTCUT_FIELDS}
     pruned = dataclasses.replace(quick, prune_steps=[300, 600], prune_keep=0.5)
-    assert pruned.prune_steps == (300, 600) and pruned.uses_shortcuts
+    assert pruned.prune_steps == (300, 600)
     assert pruned.record()["prune_steps"] == [300, 600] and pruned.record()["prune_keep"] == 0.5
     assert SynthesisConfig(**pruned.record()) == pruned  # the record rebuilds the config
 

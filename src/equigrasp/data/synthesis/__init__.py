@@ -10,8 +10,9 @@
 
 Modules: :mod:`.config` (weights, schedule, presets), :mod:`.init` (initial poses),
 :mod:`.energy` (the named energy terms), :mod:`.optimise` (RMSProp + annealing),
-:mod:`.pipeline` (one object's judged shard), :mod:`.selection` (which objects and scaled
-instances a build makes), :mod:`.runner` (``equigrasp synth``),
+:mod:`.pipeline` (one object's judged shard), :mod:`.flywheel` (starts from solved objects'
+grasps), :mod:`.selection` (which objects and scaled instances a build makes), :mod:`.runner`
+(``equigrasp synth``),
 :mod:`.antipodal` (Panda: antipodal sampling labelled by a lift-and-shake test).
 """
 

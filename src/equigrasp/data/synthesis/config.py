@@ -167,11 +167,6 @@ class SynthesisConfig:
         return out
 
     @property
-    def uses_shortcuts(self) -> bool:
-        """Whether any shortcut field differs from its default."""
-        return any(getattr(self, n) != _DEFAULTS[n] for n in SHORTCUT_FIELDS)
-
-    @property
     def weights(self) -> dict[str, float]:
         """Weight of each named energy term (keys: :data:`~equigrasp.data.synthesis.energy.TERM_NAMES`)."""
         return {"fc": self.weight_fc, "dis": self.weight_dis, "pen": self.weight_pen,
