@@ -17,7 +17,7 @@ links=()
 [ -d /opt/wheels ] && links=(--find-links /opt/wheels)
 "$tools/bin/uv" pip compile pyproject.toml requirements/tools.in --all-extras \
     --python-version 3.11 --python-platform x86_64-manylinux_2_28 --prerelease disallow \
-    "${links[@]}" --no-header --quiet -o requirements/lock.txt.new
+    --only-binary :all: "${links[@]}" --no-header --quiet -o requirements/lock.txt.new
 {
     echo "# The locked install set of equigrasp: every runtime, extra, test and build dependency."
     echo "# Made by: bash scripts/lock.sh   (uv $UV_VERSION; CPython 3.11, x86-64 Linux)"

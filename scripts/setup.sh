@@ -17,7 +17,9 @@ if sys.version_info < (3, 11):
     sys.exit(f"equigrasp needs Python >= 3.11, this is {sys.version.split()[0]}; set PYTHON=python3.11")
 PY
 [ -x .venv/bin/python ] || "$python" -m venv .venv
-pip=(.venv/bin/python -m pip install -q -c "$lock")
+# --only-binary: every dependency installs from a wheel (the lock holds only releases that have one for
+# CPython 3.11 on x86-64 Linux); equigrasp itself is built from this checkout
+pip=(.venv/bin/python -m pip install -q -c "$lock" --only-binary :all:)
 "${pip[@]}" pip setuptools wheel
 "${pip[@]}" torch==2.13.0
 spec="."
