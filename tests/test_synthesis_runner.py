@@ -374,3 +374,38 @@ def test_bad_scales_and_judges_fail_before_any_work(tmp_path, capsys):
     with pytest.raises(InvalidInputError, match="graspable range of shadow"):
         run_synthesis("shadow", "primitives/sphere_r020@0.80", tmp_path, config=TINY, workers=1, stream=io.StringIO())
     assert not (tmp_path / "shards").exists()
+
+
+def test_only_makes_the_named_split_first_and_may_use_another_config(tmp_path):
+    import dataclasses
+
+    from equigrasp.data.dataset import load_splits, save_splits
+
+    earlier = tmp_path / "v1"
+    save_splits(earlier, {"train": [OBJECTS[0]], "val": [], "test": [OBJECTS[1]]})
+    out = tmp_path / "v2"
+    kwargs = dict(config=TINY, workers=1, scales=[1.25], splits_from=earlier, max_rounds=2, target_passed=100)
+    log = io.StringIO()
+    index = run_synthesis("shadow", OBJECTS, out, only=["train_1"], stream=log, **kwargs)
+    train = set(load_splits(out)["train"])
+    assert set(index["objects"]) == train == {OBJECTS[0], f"{OBJECTS[0]}@1.25"}  # test not made yet
+    with pytest.raises(InvalidInputError, match="no such split or subset; choose from test, train, train_1, val"):
+        run_synthesis("shadow", OBJECTS, out, only=["train_2"], stream=io.StringIO(), **kwargs)
+
+    other = dataclasses.replace(TINY, iterations=6)
+    with pytest.raises(InvalidInputError, match="synthesis differ"):  # without --only the folder's config holds
+        run_synthesis("shadow", OBJECTS, out, stream=io.StringIO(), **(kwargs | {"config": other}))
+    with pytest.raises(InvalidInputError, match="made with another synthesis config"):  # a top-up would mix them
+        run_synthesis("shadow", OBJECTS, out, only=["train"], stream=io.StringIO(),
+                      **(kwargs | {"config": other, "max_rounds": 3}))
+    index = run_synthesis("shadow", OBJECTS, out, only=["test"], stream=io.StringIO(), **(kwargs | {"config": other}))
+    assert set(index["objects"]) == train | set(load_splits(out)["test"])
+    assert read_shard(shard_path(out, OBJECTS[1])).attrs["synthesis"]["iterations"] == 6
+    assert read_shard(shard_path(out, OBJECTS[0])).attrs["synthesis"]["iterations"] == 5
+    info = load_index(out)["info"]
+    assert info["synthesis"]["iterations"] == 5  # the folder's: its first run's
+    assert [(p["only"], p["synthesis"]["iterations"]) for p in info["parts"]] == [(["train_1"], 5), (["test"], 6)]
+    log = io.StringIO()  # the first run's options resume the folder: everything is done
+    run_synthesis("shadow", OBJECTS, out, stream=log, **kwargs)
+    assert "4 already done, 0 to make" in log.getvalue()
+    assert [p["only"] for p in load_index(out)["info"]["parts"]] == [["train_1"], ["test"]]

@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
                           target_passed=args.target_passed, max_rounds=args.max_rounds, keep_failed=args.keep_failed,
                           scales=_scales(args.scales), also_judge=_names(args.also_judge),
                           splits_from=args.splits_from, flywheel_from=args.flywheel_from, device=args.device,
-                          workers=args.workers,
+                          only=_names(args.only), workers=args.workers,
                           ray_address=args.ray_address, info={"command": command, "preset": args.preset})
     objects = index["objects"].values()
     kept, passed = sum(o["grasps"] for o in objects), sum(o["passed"] for o in objects)
@@ -83,6 +83,9 @@ def add_parser(sub) -> None:
     p.add_argument("--flywheel-from", default=None, metavar="DIR",
                    help="start candidates from the passing grasps of DIR's training objects (the same object at another "
                    "scale, else the nearest ones), with --preset flywheel")
+    p.add_argument("--only", default=None, metavar="NAMES",
+                   help="make only these splits or subsets of the folder this run (e.g. train_150 or test,val); "
+                        "such a run may use another --preset or --flywheel-from than the folder's other runs")
     p.add_argument("--device", default="cpu", help="where the dexterous optimiser runs: cpu (default, the reference) "
                    "or cuda[:N] (then --workers 1 and a larger --batch-size)")
     p.add_argument("--json", action="store_true", help="one JSON summary on stdout (progress stays on stderr)")

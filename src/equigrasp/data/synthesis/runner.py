@@ -24,6 +24,11 @@ hand) and writes its shard atomically itself, so:
   subsets, and objects are made test first, then val, then train in subset order;
 * ``also_judge`` judges every candidate with further shake-test presets too (metrics
   ``judge_<preset>``; thinning keeps every candidate that passes any judge).
+* ``only`` restricts a run to some splits or nested subsets of the folder (``train_150``,
+  ``test,val``), so the training objects can be made first; such a run may use another
+  synthesis config or flywheel source than the folder's earlier runs (each shard records its
+  own, and the index's ``parts`` records which run made which objects). A top-up is refused
+  before any work unless its config is the one its shard was made with.
 
 Backends: a local process pool (``spawn``ed workers, one torch thread each) by default, Ray
 tasks when ``ray_address`` is given (``"local"`` runs Ray in this machine, the tests use it).
@@ -127,7 +132,8 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
 _BUILD_KEYS = ("hand", "seed", "judge", "synthesis", "splits_from")
 _BUILD_DEFAULTS = {"also_judge": [], "flywheel_from": None}  # compared also with an index written before the key existed
 _LIMIT_KEYS = ("target_passed", "max_rounds")
-_SHRINK_KEYS = ("keep_failed",)  # may only shrink: what a thinned shard dropped cannot come back
+_SHRINK_KEYS = ("keep_failed",)
+_PART_KEYS = ("synthesis", "flywheel_from")  # may differ between runs that name their objects (``only``)  # may only shrink: what a thinned shard dropped cannot come back
 
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
@@ -135,8 +141,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
                   target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
                   scales: Sequence[float] = (), also_judge: Sequence[str] = (),
                   splits_from: str | os.PathLike | None = None, flywheel_from: str | os.PathLike | None = None,
-                  device: str = "cpu", workers: int | None = None, ray_address: str | None = None,
-                  info: dict | None = None, stream=None) -> dict:
+                  device: str = "cpu", only: Sequence[str] = (), workers: int | None = None,
+                  ray_address: str | None = None, info: dict | None = None, stream=None) -> dict:
     """Make the shards of every selected object not yet in ``out``; returns the index.
 
     Args:
@@ -158,6 +164,9 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         device: where the dexterous optimiser runs (``cpu``, the reference, or ``cuda[:N]``: then
             use one worker per GPU and a larger ``config.batch_size``); not a build option (a
             resume may use another device).
+        only: names of splits (``train``, ``val``, ``test``) or of ``subsets.json``'s subsets
+            (``train_150``): make only those objects in this run. Not a build option; such a run
+            may use another ``config`` and ``flywheel_from`` than the folder's (see the module).
         target_passed, max_rounds: dexterous hands synthesise rounds of ``config.batch_size``
             per object until ``target_passed`` passed or ``max_rounds`` rounds ran.
         keep_failed: keep every passing candidate and only the first this many failing ones per
@@ -203,27 +212,35 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     stream = sys.stderr if stream is None else stream
     with _folder_lock(out):
         done = finished_objects(out)
-        _check_resume(out, meta, done)
+        _check_resume(out, meta, done, parted=bool(only))
         meta = _with_history(out, meta, done)
         for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
             stale.unlink(missing_ok=True)
         grouping = earlier if earlier is not None else ({} if scales else None)  # None: v1's make_splits
         _write_splits(out, ids, seed, earlier=grouping, earlier_from=meta["splits_from"])
         ids = _in_build_order(out, ids)
+        instances = len(ids)  # before ``only``: what the folder holds
+        run_options = {k: meta[k] for k in _PART_KEYS}  # this run's, also where the folder records others
+        if only:
+            ids = _selected(out, ids, only)
+            meta = _with_part(out, meta, only, done)
         short = [] if hand_name == "panda" else [i for i in ids if i in done and
                                                  _below_limits(done[i], target_passed, max_rounds)]
+        if only and short:
+            _check_top_ups(done, short, run_options)
         todo = [(i, False) for i in ids if i not in done] + [(i, True) for i in short]
         write_index(out, meta)  # records keep_failed before any shard is thinned (a kill in between stays refusable)
         thinned = _thin_finished(done, set(short), keep_failed)
         if out_of_range["count"]:
-            print(f"synth {hand_name}: {out_of_range['count']} of {out_of_range['count'] + len(ids)} objects left out, "
+            print(f"synth {hand_name}: {out_of_range['count']} of {out_of_range['count'] + instances} objects left out, "
                   "outside the hand's graspable range: "
                   + ", ".join(f"{n} {why}" for why, n in out_of_range["reasons"].items()), file=stream)
-        print(f"synth {hand_name}: {len(ids)} objects, {len(ids) - len(todo)} already done, "
+        print(f"synth {hand_name}: {len(ids)} objects" + (f" (--only {','.join(only)})" if only else "")
+              + f", {len(ids) - len(todo)} already done, "
               f"{len(todo) - len(short)} to make, {len(short)} to top up"
               + (f", {thinned} thinned to {keep_failed} failing grasps" if thinned else "") + f" -> {out}", file=stream)
         args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed, also_judge,
-                meta["flywheel_from"], device)
+                run_options["flywheel_from"], device)
         progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
         failed: dict[str, str] = {}
         if ray_address is not None:
@@ -266,18 +283,59 @@ def _earlier_splits(root: str | os.PathLike) -> dict[str, list[str]]:
     return load_splits(root)
 
 
-def _check_resume(out: Path, meta: dict, done: dict) -> None:
+def _check_resume(out: Path, meta: dict, done: dict, *, parted: bool = False) -> None:
+    """Refuse a run whose build options differ from the folder's (``parted``, a run with ``only``:
+    the synthesis config and flywheel source may differ; :func:`_check_top_ups` checks those)."""
     if not done or not (out / "index.json").exists():
         return
     old = load_index(out).get("info", {})
-    changed = [k for k in _BUILD_KEYS if k in old and old[k] != meta[k]]
-    changed += [k for k, default in _BUILD_DEFAULTS.items() if old.get(k, default) != meta[k]]
+    free = _PART_KEYS if parted else ()
+    changed = [k for k in _BUILD_KEYS if k in old and k not in free and old[k] != meta[k]]
+    changed += [k for k, default in _BUILD_DEFAULTS.items() if k not in free and old.get(k, default) != meta[k]]
     changed += [k for k in _LIMIT_KEYS if k in old and _limit(old[k]) > _limit(meta[k])]
     changed += [k for k in _SHRINK_KEYS if k in old and _limit(old[k]) < _limit(meta[k])]
     if changed:
         was = ", ".join(f"{k}={old.get(k, _BUILD_DEFAULTS.get(k))!r}" for k in changed if k != "synthesis")
         raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: {was}); "
                                 "rerun with the same options, or choose a new --out")
+
+
+def _selected(out: Path, ids: list[str], only: Sequence[str]) -> list[str]:
+    """The ``ids`` in the named splits or subsets of ``out`` (in the order given)."""
+    from equigrasp.data import splits as grouped
+    from equigrasp.data.dataset import load_splits
+
+    groups = dict(load_splits(out))
+    if (out / "subsets.json").is_file():
+        groups |= grouped.load_subsets(out)
+    unknown = [name for name in only if name not in groups]
+    if unknown:
+        raise InvalidInputError(f"--only {','.join(unknown)}: {out} has no such split or subset; "
+                                f"choose from {', '.join(sorted(groups))}")
+    chosen = {i for name in only for i in groups[name]}
+    return [i for i in ids if i in chosen]
+
+
+def _with_part(out: Path, meta: dict, only: Sequence[str], done: dict) -> dict:
+    """``meta`` with this run's part in ``parts`` (what ``only`` selected, the options that make
+    it); the folder's own options stay those of its first run."""
+    old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else {}
+    part = {"only": list(only), "command": meta.get("command"), "preset": meta.get("preset")}
+    part |= {k: meta[k] for k in _PART_KEYS}
+    parts = [p for p in old.get("parts", []) if p["only"] != list(only)]
+    folder = {k: old.get(k, _BUILD_DEFAULTS.get(k)) for k in (*_PART_KEYS, "preset") if old}
+    return meta | folder | {"parts": [*parts, part]}
+
+
+def _check_top_ups(done: dict[str, Path], short: list[str], options: dict) -> None:
+    """Before any work: every shard to top up was made with this run's synthesis config."""
+    for object_id in short:
+        attrs = read_shard(done[object_id], validate=False).attrs
+        source = (attrs.get("flywheel") or {}).get("from")
+        if attrs.get("synthesis") != options["synthesis"] or source != options["flywheel_from"]:
+            raise InvalidInputError(f"{object_id}'s shard was made with another synthesis config or flywheel "
+                                    f"source than this run's; top it up with the options that made it "
+                                    f"(index.json 'parts'), or leave --target-passed/--max-rounds as they were")
 
 
 def _with_history(out: Path, meta: dict, done: dict) -> dict:
@@ -292,7 +350,7 @@ def _with_history(out: Path, meta: dict, done: dict) -> dict:
     if history[-1:] != [command]:
         history.append(command)
     objects = list(dict.fromkeys(list(old.get("objects", [])) + list(meta["objects"])))
-    return meta | {"objects": objects, "commands": history}
+    return meta | {"objects": objects, "commands": history} | ({"parts": old["parts"]} if old.get("parts") else {})
 
 
 def _limit(value: int | None) -> float:
