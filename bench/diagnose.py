@@ -54,8 +54,9 @@ from equigrasp.grasp import Grasp
 from equigrasp.objects import load_object
 from equigrasp.sim import judge_grasps
 
-ROWS = ("full", "oracle_rotation", "oracle_rt", "mean_joints", "geometric", "retrieval", "retrieval_ranked",
-        "dataset")
+ROWS = ("full", "oracle_rotation", "oracle_rt", "mean_joints", "geometric", "geometric_ipdf", "mixed", "retrieval",
+        "retrieval_ranked", "dataset")
+PROPOSALS = 16  # geometric rotations per sample that the IPDF chooses among (row geometric_ipdf)
 CLEAN_MM = 5.0
 
 
@@ -115,6 +116,13 @@ class Ladder:
             return self.retrieval_ranked(object_id)
         if row == "geometric":
             return model.sample(self.cloud(object_id), n, generator=g, rotation=self.geometric_rotations(object_id, g))
+        if row == "geometric_ipdf":
+            return model.sample(self.cloud(object_id), n, generator=g, rotation=self.ipdf_chosen(object_id, g))
+        if row == "mixed":  # half the IPDF's own rotations, half geometric ones
+            half = n // 2
+            ipdf = self.ipdf_rotations(object_id, n - half, g)
+            R = torch.cat([ipdf, self.geometric_rotations(object_id, g, half)])
+            return model.sample(self.cloud(object_id), n, generator=g, rotation=R)
         truth = cycled(self.passing(object_id), n)
         R = truth.rotation.float()
         if row == "oracle_rotation":
@@ -126,13 +134,35 @@ class Ladder:
             return Grasp(truth.hand, R, truth.translation.float(), mean.expand(n, -1).clone(), truth.joint_names)
         raise ValueError(f"unknown row {row!r}; rows: {', '.join(ROWS)}")
 
-    def geometric_rotations(self, object_id: str, generator: torch.Generator) -> torch.Tensor:
+    def geometric_rotations(self, object_id: str, generator: torch.Generator, n: int | None = None) -> torch.Tensor:
+        """Palm along the inward normal of a random point of the convex hull, random roll."""
+        n = self.n if n is None else n
         hand = self.model.hand
-        _, normals = hull_surface_samples(load_object(object_id), self.n, generator)
+        _, normals = hull_surface_samples(load_object(object_id), n, generator)
         palm = hand.palm_normal.double()
-        roll = (torch.rand(self.n, generator=generator, dtype=torch.float64) * 2 - 1) * torch.pi
+        roll = (torch.rand(n, generator=generator, dtype=torch.float64) * 2 - 1) * torch.pi
         R = rotation_between(palm, -normals.double()) @ exp(palm[None] * roll[:, None])
         return R.float()
+
+    def ipdf_inputs(self, object_id: str) -> torch.Tensor:
+        """The IPDF's conditioning xi for the object's cloud (the points the model samples from)."""
+        model = self.model
+        points = self.cloud(object_id)[None, :model.config.num_points, :3]
+        features = model.features(points)
+        return model.xi(features, model.directions(features, points))
+
+    @torch.no_grad()
+    def ipdf_rotations(self, object_id: str, n: int, generator: torch.Generator) -> torch.Tensor:
+        return self.model.ipdf.sample(self.ipdf_inputs(object_id), None, n, generator=generator)[0]
+
+    @torch.no_grad()
+    def ipdf_chosen(self, object_id: str, generator: torch.Generator) -> torch.Tensor:
+        """Each sample's rotation drawn from PROPOSALS geometric ones by the IPDF's density (the
+        geometry says where the palm can face the object, the IPDF which of those it has seen)."""
+        proposals = self.geometric_rotations(object_id, generator, self.n * PROPOSALS)
+        logits = self.model.ipdf(self.ipdf_inputs(object_id), None, proposals)[0].view(self.n, PROPOSALS)
+        pick = torch.multinomial(torch.softmax(logits.double(), dim=-1), 1, generator=generator)[:, 0]
+        return proposals.view(self.n, PROPOSALS, 3, 3)[torch.arange(self.n), pick]
 
     def frame(self, object_id: str) -> tuple:
         if object_id not in self._frames:

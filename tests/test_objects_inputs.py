@@ -13,7 +13,7 @@ from PIL import Image
 from equigrasp.errors import InvalidInputError, UnknownNameError
 from equigrasp.objects import load_object
 from equigrasp.objects.camera import DepthCamera, render_depth
-from equigrasp.objects.inputs import estimate_normals, load_input, read_pcd
+from equigrasp.objects.inputs import load_input, read_pcd
 
 SPHERE = "primitives/sphere_r040"
 
@@ -189,8 +189,18 @@ def test_bad_clouds_are_refused_with_the_fix(tmp_path):
         load_input(tmp_path / "notes.txt", points=500, generator=gen())
 
 
-def test_estimated_normals_of_a_plane_face_the_viewpoint():
-    rng = np.random.default_rng(0)
-    plane = np.concatenate([rng.uniform(-0.05, 0.05, (500, 2)), np.full((500, 1), 0.3)], 1)
-    normals = estimate_normals(plane, viewpoint=np.zeros(3))
-    np.testing.assert_allclose(normals, np.tile([0.0, 0.0, -1.0], (500, 1)), atol=1e-6)
+def test_estimated_normals_of_a_cloud_follow_a_concave_surface(tmp_path):
+    # A banana's inner curve: "away from the centroid" gets it wrong, the surface-consistent estimate
+    # does not (a depth image's normals face the camera: test_depth_images_with_intrinsics_and_a_mask).
+    mesh = load_object("household/banana").mesh
+    xyz, faces = trimesh.sample.sample_surface(mesh, 1024, seed=0)
+    truth = mesh.face_normals[faces]
+    np.save(tmp_path / "banana.npy", xyz)
+    given = load_input(tmp_path / "banana.npy", points=1024, generator=gen(), units="m")
+    order = np.lexsort(xyz.T[::-1])  # the cloud is shuffled: match points by position
+    got = given.cloud.double().numpy()
+    mine = got[np.lexsort(got[:, :3].T[::-1])]
+    agree = (mine[:, 3:] * truth[order]).sum(1)
+    assert np.abs(mine[:, :3] - xyz[order]).max() < 1e-6
+    naive = ((xyz - xyz.mean(0)) * truth).sum(1) > 0  # what the centroid rule would have made right
+    assert float(np.mean(agree > 0)) > 0.97 and float(np.mean(naive)) < 0.9, (np.mean(agree > 0), np.mean(naive))

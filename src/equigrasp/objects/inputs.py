@@ -408,24 +408,21 @@ def cloud_input(xyz, normals=None, *, name: str, points: int, generator: torch.G
         keep = torch.randperm(len(xyz), generator=generator)[:points].numpy()
         xyz, normals = xyz[keep], None if normals is None else normals[keep]
     if normals is None:
-        viewpoint = np.zeros(3) if kind == "depth" else None
-        normals = estimate_normals(xyz, viewpoint=viewpoint)
-        notes.append("normals: estimated from 16 neighbours, " + ("toward the camera" if kind == "depth"
-                                                                    else "away from the centroid"))
+        normals = _estimated_normals(xyz, depth=kind == "depth")
+        notes.append(f"normals: estimated from {NORMAL_NEIGHBOURS} neighbours, "
+                     + ("toward the camera" if kind == "depth" else "made consistent over the surface, outward"))
     cloud = torch.from_numpy(np.concatenate([xyz, normals / np.linalg.norm(normals, axis=1, keepdims=True)], 1))
     return ObjectInput(name, cloud.float(), None, kind, tuple(notes))
 
 
-def estimate_normals(xyz: np.ndarray, *, viewpoint: np.ndarray | None = None,
-                     neighbours: int = NORMAL_NEIGHBOURS) -> np.ndarray:
-    """(N, 3) unit normals of a cloud: the least-variance axis of each point's neighbourhood,
-    turned toward ``viewpoint`` when given, else away from the centroid."""
-    from scipy.spatial import cKDTree
+def _estimated_normals(xyz: np.ndarray, *, depth: bool) -> np.ndarray:
+    """(N, 3) normals by :func:`equigrasp.geometry.estimate_normals`: a depth image's turned
+    toward the camera (the origin of its frame), anything else's made consistent over the surface
+    and outward (MST propagation, not merely away from the centroid: right on concave objects)."""
+    from equigrasp.geometry import estimate_normals
 
-    k = min(neighbours, len(xyz))
-    _, index = cKDTree(xyz).query(xyz, k=k)
-    local = xyz[index] - xyz[index].mean(axis=1, keepdims=True)
-    _, vectors = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))
-    normals = vectors[:, :, 0]
-    outward = (viewpoint - xyz) if viewpoint is not None else (xyz - xyz.mean(axis=0))
-    return normals * np.where((normals * outward).sum(axis=1, keepdims=True) < 0, -1.0, 1.0)
+    k = max(3, min(NORMAL_NEIGHBOURS, len(xyz)))
+    points = torch.from_numpy(np.ascontiguousarray(xyz, dtype=np.float64))
+    if depth:
+        return estimate_normals(points, k, orient="viewpoint", viewpoint=torch.zeros(3, dtype=torch.float64)).numpy()
+    return estimate_normals(points, k, orient="outward").numpy()
