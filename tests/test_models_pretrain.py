@@ -12,7 +12,6 @@ from equigrasp.models.pretrain import (
     PoseBranch,
     PretrainConfig,
     chamfer_distance,
-    pretrain_encoder,
 )
 from equigrasp.models.sim3 import SIM3Encoder, Sim3EncoderConfig
 from equigrasp.models.vn_encoders import VNEncoderConfig
@@ -123,38 +122,50 @@ def test_pretrainer_branches_transform_correctly(clouds):
     assert set(logs) == {"chamfer"}
 
 
+def _losses(out) -> list[float]:
+    import csv
+
+    with open(out / "log.csv") as f:
+        return [float(row["value"]) for row in csv.DictReader(f) if row["name"] == "loss"]
+
+
+def _pretrain(clouds, out, backbone="vn_transformer", steps=40, seed=1, batch_size=3):
+    from equigrasp.methods.geodexgrasp.train import pretrain_clouds
+    from equigrasp.methods.training import TrainConfig
+
+    train = TrainConfig(steps=steps, batch_size=batch_size, lr=3e-3, seed=seed, log_every=1, checkpoint_every=100)
+    return pretrain_clouds(clouds, out, _tiny(backbone), train, log=None)
+
+
 @pytest.mark.parametrize("backbone", ["vn_transformer", "vn_pointnet"])
-def test_pretraining_loss_falls_and_is_deterministic(clouds, backbone):
+def test_pretraining_loss_falls_and_is_deterministic(clouds, backbone, tmp_path):
+    from equigrasp.methods.geodexgrasp.train import load_encoder
+
     rng_before = torch.get_rng_state()
-    seen = []
-    encoder, history = pretrain_encoder(list(clouds), _tiny(backbone), steps=40, batch_size=6,
-                                        generator=torch.Generator().manual_seed(1), lr=3e-3,
-                                        log=lambda step, logs: seen.append(step))
+    encoder = _pretrain(list(clouds), tmp_path / "a", backbone)
     assert torch.equal(torch.get_rng_state(), rng_before)  # global RNG untouched
     assert isinstance(encoder, SIM3Encoder) and not encoder.training
-    assert seen == list(range(40)) and [h["step"] for h in history] == seen
-    losses = [h["loss"] for h in history]
+    losses = _losses(tmp_path / "a")
+    assert len(losses) == 40
     first, last = sum(losses[:5]) / 5, sum(losses[-5:]) / 5
     assert last < 0.5 * first, (first, last)
+    saved = load_encoder(tmp_path / "a")
+    for key, value in encoder.state_dict().items():
+        torch.testing.assert_close(saved.state_dict()[key], value, atol=0, rtol=0)
     if backbone == "vn_transformer":  # same seed, same run; another seed, another run
-        _, again = pretrain_encoder(clouds, _tiny(backbone), steps=3, batch_size=6,
-                                    generator=torch.Generator().manual_seed(1), lr=3e-3)
-        assert [h["loss"] for h in again] == losses[:3]
-        _, other = pretrain_encoder(clouds, _tiny(backbone), steps=3, batch_size=6,
-                                    generator=torch.Generator().manual_seed(2), lr=3e-3)
-        assert [h["loss"] for h in other] != losses[:3]
+        _pretrain(clouds, tmp_path / "b", steps=3)
+        assert _losses(tmp_path / "b") == losses[:3]
+        _pretrain(clouds, tmp_path / "c", steps=3, seed=2)
+        assert _losses(tmp_path / "c") != losses[:3]
 
 
-def test_pretrain_bad_input(clouds):
-    g = torch.Generator().manual_seed(0)
-    with pytest.raises(InvalidInputError, match="generator"):
-        pretrain_encoder(clouds, _tiny(), steps=1, batch_size=2, generator=0)
+def test_pretrain_bad_input(clouds, tmp_path):
     with pytest.raises(InvalidInputError, match="common N"):
-        pretrain_encoder([clouds[0], clouds[1, :100]], _tiny(), steps=1, batch_size=2, generator=g)
+        _pretrain([clouds[0], clouds[1, :100]], tmp_path, steps=1)
     degenerate = torch.cat([clouds[:1], torch.full((1, 128, 3), 0.1)])
     with pytest.raises(InvalidInputError, match="degenerate"):
-        pretrain_encoder(degenerate, _tiny(), steps=1, batch_size=2, generator=g)
-    with pytest.raises(InvalidInputError, match="batch_size"):
-        pretrain_encoder(clouds, _tiny(), steps=1, batch_size=0, generator=g)
+        _pretrain(degenerate, tmp_path, steps=1, batch_size=2)
+    with pytest.raises(InvalidInputError, match="fewer than one batch"):
+        _pretrain(clouds, tmp_path, steps=1, batch_size=4)
     with pytest.raises(InvalidInputError, match="reduction"):
         PretrainConfig(reduction="max")

@@ -4,12 +4,13 @@ A pose branch regresses a rotation ``R_r`` from Theta_e (VN layers -> two vector
 so ``R_r(Q X) = Q R_r(X)`` exactly); a shape branch (MLP) maps Theta_i to ``M`` points ``X_r`` in
 a canonical frame (invariant). ``Y = X_r R_r^T`` (the paper's ``Y = X_r R_r`` in row form) is
 compared with the normalised input ``(X - Theta_c) / Theta_s`` by the bidirectional squared
-Chamfer distance ``L_pretrain`` (Key Design 1). No file IO here.
+Chamfer distance ``L_pretrain`` (Key Design 1). No file IO and no training loop here: the
+shared trainer runs it (:func:`equigrasp.methods.geodexgrasp.train.pretrain_clouds`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import torch
@@ -17,7 +18,7 @@ from torch import nn
 
 from equigrasp.errors import InvalidInputError, require
 from equigrasp.geometry.pointcloud import knn
-from equigrasp.geometry.so3 import random_rotation, require_generator, rot6d_to_matrix
+from equigrasp.geometry.so3 import rot6d_to_matrix
 from equigrasp.models.sim3 import SIM3Encoder, Sim3EncoderConfig, normalize_cloud
 from equigrasp.models.vn import VNLinear, VNLinearLeakyReLU
 from equigrasp.models.vn_encoders import check_points
@@ -113,7 +114,9 @@ class DisentangledPretrainer(nn.Module):
         return chamfer, {"chamfer": float(chamfer.detach())}
 
 
-def _stack_clouds(clouds: torch.Tensor | Iterable[torch.Tensor], min_points: int) -> torch.Tensor:
+def stack_clouds(clouds: torch.Tensor | Iterable[torch.Tensor], min_points: int) -> torch.Tensor:
+    """``clouds (K, N, 3)`` (or K tensors of one shape) checked for pre-training: clear errors for
+    mixed sizes, too few points and degenerate clouds."""
     if not isinstance(clouds, torch.Tensor):
         clouds = list(clouds)
         require(len(clouds) > 0, "clouds is empty; give at least one (N, 3) cloud")
@@ -125,49 +128,3 @@ def _stack_clouds(clouds: torch.Tensor | Iterable[torch.Tensor], min_points: int
     check_points(clouds, "clouds", min_points)
     normalize_cloud(clouds, min_points)  # rejects degenerate clouds up front
     return clouds
-
-
-def pretrain_encoder(
-    clouds: torch.Tensor | Iterable[torch.Tensor],
-    config: PretrainConfig | None = None,
-    *,
-    steps: int,
-    batch_size: int,
-    generator: torch.Generator,
-    lr: float = 1e-3,
-    log: Callable[[int, dict[str, float]], None] | None = None,
-) -> tuple[SIM3Encoder, list[dict[str, float]]]:
-    """Pre-train a :class:`SIM3Encoder` on ``clouds (K, N, 3)`` (object frames) with Adam.
-
-    The weights are initialised from a seed drawn from ``generator`` (the global RNG state is
-    restored afterwards); each step draws ``batch_size`` clouds and one Haar-random rotation per
-    cloud from ``generator``, so the pose branch has to track the pose. ``log(step, logs)`` is
-    called every step. Returns ``(encoder in eval mode, history)`` with one dict per step
-    (``step``, ``loss``, ``chamfer``). Same generator seed, same result (on one device/thread count).
-    """
-    require_generator(generator, "pretrain_encoder")
-    config = PretrainConfig() if config is None else config
-    require(isinstance(steps, int) and steps >= 0, f"steps must be an int >= 0, got {steps!r}")
-    require(isinstance(batch_size, int) and batch_size >= 1, f"batch_size must be an int >= 1, got {batch_size!r}")
-    require(lr > 0, f"lr must be > 0, got {lr!r}")
-    clouds = _stack_clouds(clouds, config.encoder.min_points)
-    seed = int(torch.randint(2**62, (1,), generator=generator, device=generator.device))
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        model = DisentangledPretrainer(config)
-    model = model.to(device=clouds.device, dtype=clouds.dtype).train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    history: list[dict[str, float]] = []
-    for step in range(steps):
-        idx = torch.randint(clouds.shape[0], (batch_size,), generator=generator, device=generator.device)
-        Q = random_rotation(batch_size, generator=generator, dtype=clouds.dtype, device=generator.device)
-        batch = clouds[idx.to(clouds.device)] @ Q.to(clouds.device).transpose(-1, -2)
-        loss, logs = model.loss(batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        record = {"step": step, "loss": float(loss.detach()), **logs}
-        history.append(record)
-        if log is not None:
-            log(step, record)
-    return model.encoder.eval(), history

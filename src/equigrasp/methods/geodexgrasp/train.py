@@ -28,7 +28,7 @@ from equigrasp.geometry.so3 import random_rotation
 from equigrasp.methods.geodexgrasp.config import GeoDexGraspConfig
 from equigrasp.methods.geodexgrasp.model import STAGES, GeoDexGrasp
 from equigrasp.methods.training import TrainConfig, fit, load_best
-from equigrasp.models.pretrain import DisentangledPretrainer, PretrainConfig
+from equigrasp.models.pretrain import DisentangledPretrainer, PretrainConfig, stack_clouds
 from equigrasp.models.sim3 import SIM3Encoder, Sim3EncoderConfig, Sim3Features
 
 ENCODER_CONFIG, ENCODER_WEIGHTS = "encoder.json", "encoder.safetensors"
@@ -59,7 +59,17 @@ def pretrain(object_ids: Sequence[str], out: str | os.PathLike, config: Pretrain
 
     require(len(object_ids) >= 1, "pretrain needs at least one object")
     clouds = ObjectClouds(None, num_points)
-    items = [{"points": clouds.full(i)[0]} for i in object_ids]
+    return pretrain_clouds([clouds.full(i)[0] for i in object_ids], out, config, train, log=log)
+
+
+def pretrain_clouds(clouds: torch.Tensor | Sequence[torch.Tensor], out: str | os.PathLike, config: PretrainConfig,
+                    train: TrainConfig, *, log: Callable[[str], None] | None = print) -> SIM3Encoder:
+    """Pre-train the encoder on ``clouds (K, N, 3)`` (object frames) with the shared trainer
+    (:func:`~equigrasp.methods.training.fit`: AdamW, checkpoints, resume, ``out/log.csv``): each
+    step draws ``train.batch_size`` clouds, each under a Haar-random rotation from the step's
+    generator, and minimises L_pretrain. The weights are initialised from ``train.seed`` (the
+    global RNG is left as it was). Writes the encoder into ``out``; returns it in eval mode."""
+    items = [{"points": c} for c in stack_clouds(clouds, config.encoder.min_points)]
     module = _Pretraining(config, train.seed)
     fit(module, items, train, out, collate_fn=lambda b: {"points": torch.stack([x["points"] for x in b])}, log=log)
     encoder = module.model.encoder.eval()
