@@ -36,35 +36,66 @@ def _batched(points: torch.Tensor, name: str) -> tuple[torch.Tensor, bool]:
     return (points[None], True) if points.dim() == 2 else (points, False)
 
 
+FPS_STARTS = ("first", "random", "farthest")
+
+
 def farthest_point_sampling(
-    points: torch.Tensor, k: int, *, generator: torch.Generator | None = None
+    points: torch.Tensor, k: int, *, generator: torch.Generator | None = None, start: str | None = None
 ) -> torch.Tensor:
     """Indices ``(B, k)`` (or ``(k,)``) of ``k`` farthest-point samples of ``points (B, N, 3)``.
 
-    Greedy: each next point maximises the distance to those already chosen. ``O(k N)``, no
-    gradient. Indices repeat only when a cloud has fewer than ``k`` distinct points.
-    ``generator=None`` means no randomness at all: every cloud starts at index 0 (deterministic);
-    with a generator each cloud starts at a random index drawn from it (on the generator's device).
+    Greedy: each next point maximises the distance to those already chosen (ties: the lowest
+    index). ``O(k N)``, no gradient. Indices repeat only when a cloud has fewer than ``k``
+    distinct points. ``start``, where each cloud's first sample is (one of ``FPS_STARTS``):
+
+    * ``"first"`` (the default without a generator): index 0, deterministic;
+    * ``"random"`` (the default with ``generator``): an index drawn from ``generator`` (on the
+      generator's device);
+    * ``"farthest"``: the point farthest from the cloud's centroid, deterministic and, for a
+      cloud without distance ties, independent of the points' order (the point encoders' start).
+      Ties are broken as if that point had been swapped with point 0 (how the shipped models
+      were trained).
     """
     pts, unbatched = _batched(points, "points")
     B, N, _ = pts.shape
     if not 1 <= k <= N:
         raise InvalidInputError(f"k must be in [1, N={N}] for farthest_point_sampling, got {k}")
+    start = ("first" if generator is None else "random") if start is None else start
+    if start not in FPS_STARTS:
+        raise InvalidInputError(f"start={start!r}; choose one of {', '.join(FPS_STARTS)}")
+    if (start == "random") != (generator is not None):
+        raise InvalidInputError(f"start={start!r} with generator={type(generator).__name__}: a generator is "
+                                "needed by, and only used by, start='random'")
     with torch.no_grad():
         pts = pts.detach()
-        rows = torch.arange(B, device=pts.device)
-        if generator is None:
-            current = torch.zeros(B, dtype=torch.long, device=pts.device)
+        if start == "farthest":
+            rows = torch.arange(B, device=pts.device)
+            far = (pts - pts.mean(1, keepdim=True)).square().sum(-1).argmax(-1)  # (B,)
+            order = torch.arange(N, device=pts.device).repeat(B, 1)
+            order[rows, far] = 0
+            order[:, 0] = far  # swap the start with point 0, then sample from index 0
+            swapped = torch.gather(pts, 1, order[..., None].expand(-1, -1, 3))
+            chosen = order.gather(1, _greedy(swapped, k, torch.zeros_like(far)))
+        elif start == "random":
+            first = torch.randint(N, (B,), generator=generator, device=generator.device).to(pts.device)
+            chosen = _greedy(pts, k, first)
         else:
-            current = torch.randint(N, (B,), generator=generator, device=generator.device).to(pts.device)
-        chosen = torch.empty(B, k, dtype=torch.long, device=pts.device)
-        min_d2 = torch.full((B, N), float("inf"), dtype=pts.dtype, device=pts.device)
-        for i in range(k):
-            chosen[:, i] = current
-            d2 = ((pts - pts[rows, current][:, None, :]) ** 2).sum(-1)
-            min_d2 = torch.minimum(min_d2, d2)
-            current = min_d2.argmax(-1)
+            chosen = _greedy(pts, k, torch.zeros(B, dtype=torch.long, device=pts.device))
     return chosen[0] if unbatched else chosen
+
+
+def _greedy(pts: torch.Tensor, k: int, current: torch.Tensor) -> torch.Tensor:
+    """FPS indices (B, k) of ``pts`` (B, N, 3) from the start indices ``current`` (B,)."""
+    B, N, _ = pts.shape
+    rows = torch.arange(B, device=pts.device)
+    chosen = torch.empty(B, k, dtype=torch.long, device=pts.device)
+    min_d2 = torch.full((B, N), float("inf"), dtype=pts.dtype, device=pts.device)
+    for i in range(k):
+        chosen[:, i] = current
+        d2 = ((pts - pts[rows, current][:, None, :]) ** 2).sum(-1)
+        min_d2 = torch.minimum(min_d2, d2)
+        current = min_d2.argmax(-1)
+    return chosen
 
 
 def knn(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:

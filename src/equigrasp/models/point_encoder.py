@@ -186,18 +186,8 @@ class PointEncoder(nn.Module):
 
     def centre_indices(self, xyz: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """FPS indices ``(B, M)`` into ``xyz (B, N, 3)``; order-free start unless ``generator`` is given."""
-        M = self.config.num_tokens
-        if generator is not None:
-            return farthest_point_sampling(xyz, M, generator=generator)
-        with torch.no_grad():
-            B, N, _ = xyz.shape
-            start = (xyz - xyz.mean(1, keepdim=True)).square().sum(-1).argmax(-1)  # (B,)
-            perm = torch.arange(N, device=xyz.device).repeat(B, 1)
-            rows = torch.arange(B, device=xyz.device)
-            perm[rows, start] = 0
-            perm[:, 0] = start  # swap: FPS (generator=None) starts at index 0
-            idx = farthest_point_sampling(_gather(xyz, perm), M)
-            return perm.gather(1, idx)
+        start = "farthest" if generator is None else "random"
+        return farthest_point_sampling(xyz, self.config.num_tokens, generator=generator, start=start)
 
     def forward(
         self, points: torch.Tensor, *, generator: torch.Generator | None = None

@@ -32,12 +32,10 @@ import torch
 from torch import nn
 
 from equigrasp.errors import require
-from equigrasp.geometry.pointcloud import knn
+from equigrasp.geometry.pointcloud import farthest_point_sampling, knn
 from equigrasp.models.denoiser import timestep_embedding
 from equigrasp.models.point_encoder import (
     Attention,
-    PointEncoder,
-    PointEncoderConfig,
     _gather,
     mlp,
 )
@@ -101,8 +99,13 @@ class VNTokenEncoder(nn.Module):
         self.config = config
         C = config.channels
         self.mlp = nn.Sequential(VNLinearLeakyReLU(2, C), *(VNLinearLeakyReLU(C, C) for _ in range(config.vn_layers)))
-        self._fps = PointEncoder(PointEncoderConfig(num_tokens=config.num_tokens, k=config.k, width=4, heads=1,
-                                                    layers=0))  # only its order-free FPS start is used
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # Models saved before FPS came from geometry hold an unused point encoder's weights under
+        # ``_fps.``: they are dropped, so those models load as they were saved.
+        for key in [k for k in state_dict if k.startswith(prefix + "_fps.")]:
+            del state_dict[key]
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         cfg = self.config
@@ -111,8 +114,7 @@ class VNTokenEncoder(nn.Module):
                 f"VNTokenEncoder: points must be (B, N >= {need}, 3), got {tuple(points.shape)}")
         require(bool(torch.isfinite(points).all()), "VNTokenEncoder: points has NaN or infinite values")
         xyz = points * cfg.coord_scale
-        with torch.no_grad():
-            centres_index = self._fps.centre_indices(points)  # (B, M)
+        centres_index = farthest_point_sampling(points, cfg.num_tokens, start="farthest")  # (B, M), order-free
         centres = _gather(xyz, centres_index)  # (B, M, 3)
         _, nbr = knn(centres, xyz, cfg.k)  # (B, M, k)
         rel = _gather(xyz, nbr) - centres[:, :, None]  # (B, M, k, 3)
