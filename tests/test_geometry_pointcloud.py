@@ -61,6 +61,24 @@ def test_fps_matches_fpsample_reference():
     assert np.array_equal(farthest_point_sampling(torch.tensor(P), 200).numpy(), ref)
 
 
+def test_fps_farthest_start_is_the_swapped_start_and_order_free():
+    P = torch.rand(3, 500, 3, generator=_gen(5), dtype=torch.float64)
+    P[:, 7] = P[:, 0] + 0.0  # a duplicate of point 0: ties with it break as after the swap
+    idx = farthest_point_sampling(P, 32, start="farthest")
+    start = (P - P.mean(1, keepdim=True)).square().sum(-1).argmax(-1)
+    assert torch.equal(idx[:, 0], start)
+    perm = torch.arange(500).repeat(3, 1)  # the reference: swap the start with point 0, FPS from index 0
+    perm[torch.arange(3), start] = 0
+    perm[:, 0] = start
+    swapped = torch.gather(P, 1, perm[..., None].expand(-1, -1, 3))
+    assert torch.equal(idx, perm.gather(1, farthest_point_sampling(swapped, 32)))
+    assert torch.equal(farthest_point_sampling(P[0], 32, start="farthest"), idx[0])
+    Q = P[:, 1:]  # no ties: the samples do not depend on the points' order
+    shuffle = torch.randperm(499, generator=_gen(6))
+    again = shuffle[farthest_point_sampling(Q[:, shuffle], 32, start="farthest")]
+    assert torch.equal(again, farthest_point_sampling(Q, 32, start="farthest"))
+
+
 def test_knn_matches_brute_force():
     q = torch.rand(2, 300, 3, generator=_gen(5), dtype=torch.float64)
     p = torch.rand(2, 500, 3, generator=_gen(6), dtype=torch.float64)
@@ -128,5 +146,11 @@ def test_invalid_arguments_raise():
         estimate_normals(x, orient="viewpoint")
     with pytest.raises(InvalidInputError, match="k must be"):
         farthest_point_sampling(x, 51)
+    with pytest.raises(InvalidInputError, match="first, random, farthest"):
+        farthest_point_sampling(x, 5, start="centroid")
+    with pytest.raises(InvalidInputError, match="generator"):
+        farthest_point_sampling(x, 5, start="random")
+    with pytest.raises(InvalidInputError, match="generator"):
+        farthest_point_sampling(x, 5, generator=_gen(22), start="farthest")
     with pytest.raises(InvalidInputError, match=r"\(N, 3\)"):
         knn(torch.rand(2, 2, 2, 3, generator=_gen(21)), x, 2)

@@ -128,3 +128,14 @@ def test_bad_shapes_are_clear_errors():
         model.encode_points(torch.zeros(1, 3, 3))
     with pytest.raises(InvalidInputError):
         VNDenoiserConfig(pose_dim=7, cond_dim=5, width=10, heads=3)
+
+
+def test_models_saved_with_the_old_fps_module_load():
+    """Models saved before FPS came from geometry held an unused PointEncoder's weights (``_fps.``)."""
+    model = VNPoseDenoiser(VNDenoiserConfig(**TINY))
+    state = model.state_dict()
+    assert not any("_fps." in k for k in state)
+    old = dict(state) | {"tokens._fps.norm.weight": torch.ones(4), "tokens._fps.centre_mlp.0.bias": torch.zeros(2)}
+    fresh = VNPoseDenoiser(VNDenoiserConfig(**TINY))
+    fresh.load_state_dict(old)  # strict
+    assert all(torch.equal(v, fresh.state_dict()[k]) for k, v in state.items())
