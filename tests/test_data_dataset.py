@@ -363,3 +363,15 @@ def test_a_label_function_decides_what_counts_as_success(root):
     assert len(kept) == int((~plain._success).sum()) and bool(kept._success.all())
     with pytest.raises(InvalidInputError, match="one bool per grasp"):
         GraspDataset(root, "train", num_points=N, label=lambda shard: shard.success[:1])
+
+
+def test_a_nested_training_subset_is_a_split_to_train_on(tmp_path):
+    from equigrasp.data.splits import save_subsets
+
+    build_dataset(tmp_path)
+    save_subsets(tmp_path, [SPHERE, BOX], {"train_1": [SPHERE], "train_2": [SPHERE, BOX]}, seed=0)
+    subset = GraspDataset(tmp_path, "train_1", num_points=N)
+    assert subset.object_ids == (SPHERE,) and len(subset) == sum(LABELS[SPHERE])
+    assert set(GraspDataset(tmp_path, "train_2", num_points=N).object_ids) == {BOX, SPHERE}
+    with pytest.raises(UnknownNameError, match="it holds: train, val, test, train_1, train_2"):
+        GraspDataset(tmp_path, "train_3", num_points=N)

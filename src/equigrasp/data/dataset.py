@@ -111,12 +111,20 @@ def load_splits(root: str | os.PathLike) -> dict[str, list[str]]:
 
 
 def split_objects(root: str | os.PathLike, split: str) -> list[str]:
-    """Object ids of ``split`` in ``root/splits.json`` (UnknownNameError lists the splits)."""
+    """Object ids of ``split``: a split of ``root/splits.json`` or a nested training subset of
+    ``root/subsets.json`` (``train_38``; :mod:`equigrasp.data.splits`). UnknownNameError lists both."""
     splits = load_splits(root)
-    if split not in splits:
-        raise UnknownNameError(f"unknown split {split!r} in {Path(root) / 'splits.json'}; "
-                               f"it holds: {', '.join(splits)} (or pass split=None for every object)")
-    return splits[split]
+    if split in splits:
+        return splits[split]
+    subsets = {}
+    if (Path(root) / "subsets.json").is_file():
+        from equigrasp.data.splits import load_subsets
+
+        subsets = load_subsets(root)
+        if split in subsets:
+            return subsets[split]
+    raise UnknownNameError(f"unknown split {split!r} in {Path(root) / 'splits.json'}; it holds: "
+                           f"{', '.join([*splits, *subsets])} (or pass split=None for every object)")
 
 
 # ------------------------------------------------------------------------------------- clouds

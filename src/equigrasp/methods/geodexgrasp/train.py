@@ -169,8 +169,10 @@ VAL_ITEMS = 256  # validation grasps per check (a fixed, evenly spread subset of
 def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: GeoDexGraspConfig,
                       train: TrainConfig, steps: dict[str, int], *, encoder: str | os.PathLike | None = None,
                       val_split: str | None = "val", augment=None, grasp_fraction: float = 1.0,
-                      log: Callable[[str], None] | None = print, model_class: type = GeoDexGrasp) -> GeoDexGrasp:
-    """Train on ``data``'s train split: stages in :data:`STAGES` order, ``steps[stage]`` each
+                      train_split: str = "train", log: Callable[[str], None] | None = print,
+                      model_class: type = GeoDexGrasp) -> GeoDexGrasp:
+    """Train on ``data``'s ``train_split`` (``train``, or a nested subset such as ``train_38`` for a
+    scaling curve): stages in :data:`STAGES` order, ``steps[stage]`` each
     (0 skips one), then write ``out/model``.
 
     ``encoder``: a pre-trained encoder folder: loaded and frozen (features cached per object).
@@ -195,9 +197,11 @@ def train_geodexgrasp(data: str | os.PathLike, out: str | os.PathLike, config: G
     unknown = sorted(set(steps) - set(STAGES))
     require(not unknown, f"unknown stages {unknown}; stages: {STAGES}")
     out = Path(out)
-    dataset = GraspDataset(data, "train", num_points=config.num_points, passed_only=True, augment=augment,
+    require(train_split == "train" or train_split.startswith("train_"),
+            f"train_split must be 'train' or one of its nested subsets ('train_<k>'), got {train_split!r}")
+    dataset = GraspDataset(data, train_split, num_points=config.num_points, passed_only=True, augment=augment,
                            grasp_fraction=grasp_fraction)
-    require(len(dataset) > 0, f"{data} has no passed grasps in its train split")
+    require(len(dataset) > 0, f"{data} has no passed grasps in its {train_split} split")
     first = dataset[0]["grasp"]
     require(first.hand == config.hand, f"{data} holds {first.hand!r} grasps; the config is for {config.hand!r}")
     model = model_class(config)
@@ -313,6 +317,9 @@ def add_arguments(parser, *, rotation: bool = True) -> None:
                              "needs; the equivariant model gains nothing) (none)")
     parser.add_argument("--grasp-fraction", type=float, default=1.0,
                         help="train on this fraction of each object's grasps, a fixed nested subset (1)")
+    parser.add_argument("--train-split", default="train",
+                        help="train on this split, or a nested subset of it from the folder's subsets.json "
+                             "(e.g. train_38 of shadow-v2, for a scaling curve) (train)")
 
 
 def train_command(data: Sequence[str], out: str | os.PathLike, config: GeoDexGraspConfig, train: TrainConfig,
@@ -325,5 +332,6 @@ def train_command(data: Sequence[str], out: str | os.PathLike, config: GeoDexGra
     model = train_geodexgrasp(data[0], out, config, dataclasses.replace(train, steps=max(1, *steps.values())), steps,
                               encoder=options["encoder"], val_split=options["val_split"],
                               augment=Augmentation(rotation=True) if options["augment"] == "rotation" else None,
-                              grasp_fraction=options["grasp_fraction"], log=log, model_class=model_class)
+                              grasp_fraction=options["grasp_fraction"], train_split=options["train_split"], log=log,
+                              model_class=model_class)
     return model, steps
