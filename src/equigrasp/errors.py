@@ -30,3 +30,14 @@ def require(condition: bool, message: str) -> None:
     """Raise :class:`InvalidInputError` with ``message`` unless ``condition`` holds."""
     if not condition:
         raise InvalidInputError(message)
+
+
+def require_int(value: object, name: str, minimum: int = 1, maximum: int | None = None) -> int:
+    """``value`` if it is an int (not a bool) in ``[minimum, maximum]`` (no upper bound for None);
+    else :class:`InvalidInputError` saying ``"<name> must be an integer >= <minimum>, got <value>"``
+    (``"in [<minimum>, <maximum>]"`` with a maximum). The one check of integer settings."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum \
+            or (maximum is not None and value > maximum):
+        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise InvalidInputError(f"{name} must be an integer {bound}, got {value!r}")
+    return value

@@ -17,17 +17,20 @@ class LiftJudge:
     Args:
         preset: the shake-test preset whose scene (solver, contacts, object mass) the lift test
             uses (:attr:`~equigrasp.sim.lift.LiftConfig.scene`), or a LiftConfig.
-        workers: processes (default: all CPUs).
-        progress: print a line per object to stderr (None: for more than one grasp).
+        backend, workers, address: as :func:`equigrasp.sim.lift.lift_and_shake` takes them
+            (default: a local process pool over all cores).
+        progress: print per-grasp progress to stderr (None: for more than one grasp).
     """
 
-    def __init__(self, preset="default", *, workers: int | None = None, progress: bool | None = None):
+    def __init__(self, preset="default", *, backend: str = "process", workers: int | None = None,
+                 address: str | None = None, progress: bool | None = None):
         from equigrasp.sim.lift import LiftConfig
 
         self.config = preset if isinstance(preset, LiftConfig) else LiftConfig(scene=preset)
         self.preset = self.config.scene
         self.name = f"lift:{self.preset}"
-        self.workers, self.progress = workers, progress
+        self.backend, self.workers, self.address = backend, workers, address
+        self.progress = progress
 
     @property
     def physics(self) -> dict:
@@ -42,6 +45,7 @@ class LiftJudge:
         from equigrasp.sim.lift import lift_and_shake
 
         with Progress(len(grasp), f"lift test {obj.name}", enabled=self.progress) as progress:
-            results = lift_and_shake(grasp, obj, self.config, workers=self.workers)
-            progress(len(results))
+            results = lift_and_shake(grasp, obj, self.config, backend=self.backend, workers=self.workers,
+                                     address=self.address,
+                                     progress=lambda done, total: progress(done - progress.done))
         return JudgeOutcome(success=np.array([r.success for r in results], dtype=bool))

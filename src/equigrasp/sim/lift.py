@@ -36,16 +36,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import mujoco
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require_int
 from equigrasp.hands.parallel_jaw import PadGeometry, pad_geometry, require_parallel_jaw
 from equigrasp.hands.sim import WELD
-from equigrasp.parallel import parallel_map
+from equigrasp.parallel import check_backend, parallel_map
 from equigrasp.sim.config import PRESETS, get_preset
 from equigrasp.sim.placement import check_grasp_arrays, hand_object_contacts, place
 from equigrasp.sim.pool import grasp_tasks
@@ -112,8 +113,7 @@ class LiftConfig:
         for name in ("settle_time", "lift_height", "shake_angle", "shake_amplitude", "hold_time", "max_penetration"):
             if not getattr(self, name) >= 0:
                 raise InvalidInputError(f"LiftConfig.{name}={getattr(self, name)!r} must be >= 0")
-        if not isinstance(self.shake_cycles, int) or self.shake_cycles < 0:
-            raise InvalidInputError(f"LiftConfig.shake_cycles={self.shake_cycles!r} must be an int >= 0")
+        require_int(self.shake_cycles, "LiftConfig.shake_cycles", minimum=0)
 
     @property
     def shake_time(self) -> float:
@@ -346,9 +346,10 @@ def placements(T_object_root: np.ndarray, config: LiftConfig, pads: PadGeometry,
     return T_world_root @ np.linalg.inv(T_object_root)
 
 
-def lift_and_shake(grasps, obj, config: LiftConfig = LiftConfig(), *, hand=None, workers: int | None = None,
-                   T_world_object: np.ndarray | None = None,
-                   generator: torch.Generator | None = None) -> list[LiftResult]:
+def lift_and_shake(grasps, obj, config: LiftConfig = LiftConfig(), *, hand=None, backend: str = "process",
+                   workers: int | None = None, address: str | None = None,
+                   T_world_object: np.ndarray | None = None, generator: torch.Generator | None = None,
+                   progress: Callable[[int, int], None] | None = None) -> list[LiftResult]:
     """Lift-and-shake every grasp of ``grasps`` (a parallel-jaw :class:`~equigrasp.grasp.Grasp`).
 
     Args:
@@ -357,19 +358,21 @@ def lift_and_shake(grasps, obj, config: LiftConfig = LiftConfig(), *, hand=None,
         obj: ObjectModel or built-in object id.
         config: the protocol (:class:`LiftConfig`).
         hand: HandModel (default ``get_hand(grasps.hand)``).
-        workers: processes (default: all CPUs; 1 runs in this process). Results do not depend on it.
+        backend, workers, address: as :func:`equigrasp.sim.judge_grasps` takes them
+            (:func:`equigrasp.parallel.parallel_map`; default: a process pool over all CPUs, one
+            worker runs in this process). Results do not depend on them.
         T_world_object: (4, 4) or (B, 4, 4) placements overriding ``config.orientation``.
         generator: for ``orientation="random"``.
+        progress: called as ``progress(done, total)`` after each finished grasp.
 
     Returns:
         B :class:`LiftResult` in input order.
     """
     from equigrasp.hands import get_hand
 
+    check_backend(backend, workers)
     hand = get_hand(grasps.hand) if hand is None else hand
     require_parallel_jaw(hand)
-    if workers is not None and workers < 1:
-        raise InvalidInputError(f"workers={workers} must be >= 1")
     lift = build_lift_scene(hand, obj, config)
     tasks = grasp_tasks(grasps, lift.scene)
     if not tasks:
@@ -380,7 +383,8 @@ def lift_and_shake(grasps, obj, config: LiftConfig = LiftConfig(), *, hand=None,
     else:
         placed = np.broadcast_to(np.asarray(T_world_object, np.float64), T.shape)
     jobs = [(task[0], task[2], placed[i]) for i, task in enumerate(tasks)]
-    return parallel_map(_lift, jobs, setup=LiftTest, setup_args=(lift,), workers=workers)
+    return parallel_map(_lift, jobs, setup=LiftTest, setup_args=(lift,), backend=backend, workers=workers,
+                        address=address, progress=progress)
 
 
 def _lift(test: LiftTest, job) -> LiftResult:

@@ -59,8 +59,8 @@ def judge_grasps(grasps, obj, config="default", *, hand=None, backend: str = "pr
         config: preset name or :class:`~equigrasp.sim.config.ShakeConfig`.
         hand: HandModel to use (default: ``get_hand(grasps.hand)``).
         backend: ``"serial"``, ``"process"`` or ``"ray"``.
-        workers: processes (``"process"``; default: all CPUs of this machine) or tasks in flight
-            (``"ray"``; default: the cluster's CPUs).
+        workers: processes (``"process"``; default: the CPUs this process may use) or tasks in
+            flight (``"ray"``; default: the cluster's CPUs).
         address: Ray cluster address; None runs Ray locally.
         start_method: multiprocessing start method for ``"process"`` (default: fork on Linux,
             else spawn).

@@ -30,8 +30,10 @@ hand) and writes its shard atomically itself, so:
   own, and the index's ``parts`` records which run made which objects). A top-up is refused
   before any work unless its config is the one its shard was made with.
 
-Backends: a local process pool (``spawn``ed workers, one torch thread each) by default, Ray
-tasks when ``ray_address`` is given (``"local"`` runs Ray in this machine, the tests use it).
+The objects run on the one parallel executor (:func:`equigrasp.parallel.parallel_outcomes`, one
+object per task, reported as each finishes): a local process pool (``spawn``ed workers, one torch
+thread each; one worker runs in this process) by default, Ray tasks when ``ray_address`` is given
+(``"local"`` runs Ray in this machine, the tests use it).
 """
 
 from __future__ import annotations
@@ -40,8 +42,6 @@ import contextlib
 import os
 import sys
 from collections.abc import Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +59,8 @@ from equigrasp.data.shards import (
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.data.synthesis.optimise import synthesis_device
 from equigrasp.data.synthesis.selection import build_objects, select_objects  # noqa: F401 (select_objects: re-exported)
-from equigrasp.errors import EquigraspError, InvalidInputError
+from equigrasp.errors import EquigraspError, InvalidInputError, require_int
+from equigrasp.parallel import parallel_outcomes
 from equigrasp.progress import Progress
 
 
@@ -71,7 +72,7 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
     start from that dataset's training grasps) and write it; returns its index entry."""
     import torch
 
-    torch.set_num_threads(1)  # a worker's own process (run_synthesis restores it when run in the caller's)
+    torch.set_num_threads(1)  # as the executor's workers run (it restores the caller's when run in its process)
     if hand_name == "panda":
         from equigrasp.data.synthesis.antipodal import (
             DATASET_CONFIG,
@@ -191,8 +192,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1, got {max_rounds}, {target_passed}")
     if keep_failed is not None:
         keep_failed = check_keep_failed(keep_failed)
-    if workers is not None and int(workers) < 1:
-        raise InvalidInputError(f"workers must be >= 1, got {workers}")
+    if workers is not None:
+        require_int(workers, "workers")
     ids, scales, out_of_range = build_objects(hand_name, objects, scales)
     earlier = _earlier_splits(splits_from) if splits_from is not None else None
     if flywheel_from is not None:
@@ -243,10 +244,11 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
                 run_options["flywheel_from"], device)
         progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
         failed: dict[str, str] = {}
-        if ray_address is not None:
-            _run_ray(todo, args, ray_address, workers, progress, out, stream, failed)
-        else:
-            _run_pool(todo, args, workers or _usable_cpus(), progress, out, stream, failed)
+        backend = "process" if ray_address is None else "ray"
+        address = None if ray_address in (None, "local") else ray_address
+        for outcome in parallel_outcomes(_synthesise, todo, setup_args=args, backend=backend, workers=workers,
+                                         address=address, start_method="spawn", chunk=1):
+            _settle(todo[outcome.index][0], outcome.result, progress, out, stream, failed)
         index = write_index(out, meta | {"failed": failed})
     if failed:
         raise SynthesisFailed(f"{len(failed)} of {len(todo)} objects failed ({', '.join(sorted(failed))}); "
@@ -431,13 +433,6 @@ def _folder_lock(out: Path):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
     if not shard_path(out, entry["object_id"]).is_file():
         raise InvalidInputError(f"the shard of {entry['object_id']} was written where this process cannot "
@@ -462,47 +457,7 @@ def _settle(object_id: str, result, progress: Progress, out: Path, stream, faile
     _report(entry, progress, out, stream)
 
 
-def _run_pool(todo: list[tuple[str, bool]], args: tuple, workers: int, progress: Progress, out: Path, stream,
-              failed: dict) -> None:
-    if not todo:
-        return
-    if workers == 1:
-        import torch
-
-        threads = torch.get_num_threads()
-        try:
-            for object_id, extend in todo:
-                _settle(object_id, lambda i=object_id, e=extend: synthesise_object(args[0], i, *args[1:], extend=e),
-                        progress, out, stream, failed)
-        finally:
-            torch.set_num_threads(threads)
-        return
-    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(name, "1")  # spawned workers inherit it: one thread each
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn")) as pool:
-        pending = {pool.submit(synthesise_object, args[0], object_id, *args[1:], extend=extend): object_id
-                   for object_id, extend in todo}
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                _settle(pending.pop(future), future.result, progress, out, stream, failed)
-
-
-def _run_ray(todo: list[tuple[str, bool]], args: tuple, address: str, workers: int | None, progress: Progress,
-             out: Path, stream, failed: dict) -> None:
-    from equigrasp.parallel import require_ray
-
-    ray = require_ray()
-    if not ray.is_initialized():
-        ray.init(address=None if address == "local" else address, include_dashboard=False,
-                 logging_level="ERROR")
-    remote = ray.remote(num_cpus=1)(synthesise_object)
-    queue, pending = list(todo), {}
-    limit = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-    while queue or pending:
-        while queue and len(pending) < limit:
-            object_id, extend = queue.pop(0)
-            pending[remote.remote(args[0], object_id, *args[1:], extend=extend)] = object_id
-        done, _ = ray.wait(list(pending), num_returns=1)
-        for ref in done:
-            _settle(pending.pop(ref), lambda r=ref: ray.get(r), progress, out, stream, failed)
+def _synthesise(args: tuple, job: tuple[str, bool]) -> dict:
+    """One task of the executor: ``job`` is (object id, extend), ``args`` the run's shared arguments."""
+    object_id, extend = job
+    return synthesise_object(args[0], object_id, *args[1:], extend=extend)
