@@ -31,3 +31,23 @@ def test_require():
     require(True, "unused")
     with pytest.raises(InvalidInputError, match="what to fix"):
         require(False, "what to fix")
+
+
+def test_configs_check_their_integers_with_it():
+    from equigrasp.data.synthesis import SynthesisConfig
+    from equigrasp.data.synthesis.antipodal import AntipodalConfig
+    from equigrasp.methods.training import TrainConfig
+    from equigrasp.models.vn_denoiser import VNDenoiserConfig
+    from equigrasp.sim.config import ShakeConfig
+
+    cases = [
+        (lambda: TrainConfig(steps=0), "TrainConfig.steps must be an integer >= 1, got 0"),
+        (lambda: SynthesisConfig(batch_size=2.5), "SynthesisConfig.batch_size must be an integer >= 1, got 2.5"),
+        (lambda: AntipodalConfig(num_candidates=True), "AntipodalConfig.num_candidates must be an integer >= 1, got True"),
+        (lambda: ShakeConfig(noslip_iterations=-1), "ShakeConfig.noslip_iterations must be an integer >= 0, got -1"),
+        (lambda: VNDenoiserConfig(pose_dim=7, cond_dim=0), "VNDenoiserConfig.cond_dim must be an integer >= 1, got 0"),
+    ]
+    for build, message in cases:
+        with pytest.raises(InvalidInputError) as info:
+            build()
+        assert str(info.value) == message

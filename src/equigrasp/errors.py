@@ -6,6 +6,8 @@ the message without a traceback. Messages name the offending value and the fix.
 
 from __future__ import annotations
 
+import numbers
+
 
 class EquigraspError(Exception):
     """Base class of equigrasp's own errors (bad input, missing assets, bad files)."""
@@ -33,11 +35,12 @@ def require(condition: bool, message: str) -> None:
 
 
 def require_int(value: object, name: str, minimum: int = 1, maximum: int | None = None) -> int:
-    """``value`` if it is an int (not a bool) in ``[minimum, maximum]`` (no upper bound for None);
-    else :class:`InvalidInputError` saying ``"<name> must be an integer >= <minimum>, got <value>"``
-    (``"in [<minimum>, <maximum>]"`` with a maximum). The one check of integer settings."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum \
+    """``value`` as an int if it is an integer (Python or NumPy, not a bool) in ``[minimum,
+    maximum]`` (no upper bound for None); else :class:`InvalidInputError` saying ``"<name> must
+    be an integer >= <minimum>, got <value>"`` (``"in [<minimum>, <maximum>]"`` with a maximum).
+    The one check of integer settings."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum \
             or (maximum is not None and value > maximum):
         bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
         raise InvalidInputError(f"{name} must be an integer {bound}, got {value!r}")
-    return value
+    return int(value)

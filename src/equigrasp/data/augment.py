@@ -17,7 +17,7 @@ import zlib
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.pointcloud import farthest_point_sampling
 from equigrasp.geometry.so3 import random_rotation, require_generator
 from equigrasp.objects.camera import DepthCamera, backproject, render_depth
@@ -137,7 +137,7 @@ def partial_view(obj: ObjectModel, n: int, generator: torch.Generator,
         points (n, 3) float32 and unit normals (n, 3) float32 in the object frame, and the
         camera position (3,) float32 in the object frame.
     """
-    require(isinstance(n, int) and n >= 1, f"num_points must be a positive integer, got {n!r}")
+    require_int(n, "num_points")
     for _ in range(tries):
         camera = random_view_camera(obj, generator)
         cloud = backproject(render_depth(obj, camera), camera)

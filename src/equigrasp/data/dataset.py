@@ -43,7 +43,7 @@ from equigrasp.data.augment import (
     stable_seed,
 )
 from equigrasp.data.shards import Shard, load_index, read_shard, shard_stem
-from equigrasp.errors import InvalidInputError, UnknownNameError, require
+from equigrasp.errors import InvalidInputError, UnknownNameError, require, require_int
 from equigrasp.grasp import Grasp
 from equigrasp.objects import ObjectModel, load_object
 from equigrasp.objects import cache_dir as user_cache_dir
@@ -146,8 +146,7 @@ class ObjectClouds:
 
     def __init__(self, cache: str | os.PathLike | None, num_points: int, *, seed: int = 0,
                  loader: Callable[[str], ObjectModel] = load_object) -> None:
-        require(isinstance(num_points, int) and not isinstance(num_points, bool) and num_points >= 1,
-                f"num_points must be a positive integer, got {num_points!r}")
+        require_int(num_points, "num_points")
         stable_seed(seed)  # validates
         self.root = None if cache is None else Path(cache)
         self.num_points, self.seed, self._loader = num_points, seed, loader

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from equigrasp._io import atomic_write, read_document
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.objects.sets import split_scale
 
 SUBSETS_FORMAT = "equigrasp-subsets"
@@ -74,7 +74,7 @@ def grouped_splits(object_ids: Iterable[str], *, seed: int = 0, pinned: Mapping[
     """
     require(0 <= test_fraction < 1 and 0 <= val_fraction < 1 and test_fraction + val_fraction < 1,
             f"need 0 <= test_fraction, val_fraction with a sum below 1, got {test_fraction}, {val_fraction}")
-    require(isinstance(seed, int) and seed >= 0, f"seed must be an integer >= 0, got {seed!r}")
+    require_int(seed, "seed", 0)
     groups = group_by_base(object_ids)
     fixed: dict[str, str] = {}
     for object_id, split in (pinned or {}).items():

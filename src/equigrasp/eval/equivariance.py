@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from equigrasp.errors import require
+from equigrasp.errors import require, require_int
 from equigrasp.eval.judge import as_outcome
 from equigrasp.geometry.sim3 import Sim3
 from equigrasp.geometry.so3 import geodesic_distance, random_rotation
@@ -53,8 +53,7 @@ class EquivarianceConfig:
     sample_seed: int = 0
 
     def __post_init__(self) -> None:
-        require(isinstance(self.transforms, int) and self.transforms >= 1,
-                f"transforms must be a positive integer, got {self.transforms!r}")
+        require_int(self.transforms, "transforms")
         require(self.translation_std >= 0, f"translation_std must be >= 0, got {self.translation_std}")
         lo, hi = self.scale_range
         require(0 < lo <= hi, f"scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
@@ -123,7 +122,7 @@ def measure_equivariance(generator, cloud: torch.Tensor, n: int,
         over transforms) and ``success_change``.
     """
     check_cloud(cloud, "measure_equivariance")
-    require(isinstance(n, int) and n >= 1, f"n must be a positive integer, got {n!r}")
+    require_int(n, "n")
     require((judge is None) == (obj is None), "pass both judge and obj, or neither")
     transforms = random_transforms(config, cloud.dtype)
     seed = config.sample_seed

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.metrics.contact import (
     CONTACT_THRESHOLD_M,
     contact_counts,
@@ -56,8 +56,7 @@ class EvalConfig:
     progress: bool | None = None
 
     def __post_init__(self) -> None:
-        require(isinstance(self.cloud_points, int) and self.cloud_points >= 1,
-                f"cloud_points must be a positive integer, got {self.cloud_points!r}")
+        require_int(self.cloud_points, "cloud_points")
         require(self.contact_threshold > 0, "contact_threshold must be > 0 (metres)")
         require(self.friction > 0, "friction must be > 0")
         require(self.object_density > 0, "object_density must be > 0 (kg / m^3)")

@@ -30,7 +30,7 @@ import math
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require_int
 
 MAX_LEVEL = 5
 SO3_VOLUME = math.pi**2
@@ -104,8 +104,7 @@ def _ry(a: np.ndarray) -> np.ndarray:
 
 
 def _check_level(level: int) -> None:
-    if not isinstance(level, int) or not 0 <= level <= MAX_LEVEL:
-        raise InvalidInputError(f"level must be an int in [0, {MAX_LEVEL}] (N = 72 * 8^level), got {level!r}")
+    require_int(level, "level (N = 72 * 8^level)", 0, MAX_LEVEL)
 
 
 def grid_size(level: int) -> int:

@@ -22,7 +22,7 @@ from typing import Any, Protocol, runtime_checkable
 import torch
 
 from equigrasp._io import atomic_write
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.pointcloud import check_cloud
 from equigrasp.grasp import Grasp
 
@@ -72,7 +72,7 @@ class GraspGenerator(GraspSampler, Protocol):
 def draw_indices(total: int, n: int, generator: torch.Generator | None) -> torch.Tensor:
     """(n,) indices into ``range(total)``: without replacement when ``n <= total``, else every
     index ``n // total`` times plus a random distinct remainder, shuffled (no index is favoured)."""
-    require(isinstance(n, int) and n >= 0, f"n must be a non-negative integer, got {n!r}")
+    require_int(n, "n", 0)
     require(total >= 1, "cannot draw grasps from an empty set")
     repeats, rest = divmod(n, total)
     parts = [torch.arange(total)] * repeats + [torch.randperm(total, generator=generator)[:rest]]

@@ -17,7 +17,7 @@ import torch
 
 from equigrasp.data.synthesis.config import SynthesisConfig, synthesis_preset
 from equigrasp.data.synthesis.optimise import synthesise
-from equigrasp.errors import require
+from equigrasp.errors import require, require_int
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import check_cloud
 
@@ -63,7 +63,7 @@ class SynthesisGenerator:
         """``n`` optimised grasps (joints clipped into the limits); ``cloud`` is checked, then ignored."""
         if cloud is not None:
             check_cloud(cloud, "SynthesisGenerator.sample")
-        require(isinstance(n, int) and n >= 1, f"n must be a positive integer, got {n!r}")
+        require_int(n, "n")
         generator = torch.Generator().manual_seed(0) if generator is None else generator
         self.last_iterations = self.iterations_for(n, generator)
         config = dataclasses.replace(self.config, batch_size=n, iterations=self.last_iterations)

@@ -40,7 +40,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from equigrasp._io import atomic_path, atomic_write
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 
 LATEST = "latest.json"
 BEST = "best"
@@ -77,15 +77,14 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "log_every", "checkpoint_every"):
-            require(isinstance(getattr(self, name), int) and getattr(self, name) >= 1,
-                    f"TrainConfig.{name} must be an integer >= 1, got {getattr(self, name)!r}")
+            require_int(getattr(self, name), f"TrainConfig.{name}")
         require(self.lr > 0 and self.weight_decay >= 0 and 0 < self.lr_gamma <= 1 and self.lr_step >= 0
                 and self.min_lr >= 0, f"TrainConfig needs lr > 0, weight_decay >= 0, 0 < lr_gamma <= 1, "
                 f"lr_step >= 0, min_lr >= 0; got {self}")
         for name in ("grad_clip_value", "grad_clip_norm"):
             value = getattr(self, name)
             require(value is None or value > 0, f"TrainConfig.{name} must be > 0 or None, got {value}")
-        require(isinstance(self.seed, int) and self.seed >= 0, f"TrainConfig.seed must be an integer >= 0, got {self.seed!r}")
+        require_int(self.seed, "TrainConfig.seed", 0)
 
     def lr_at(self, step: int) -> float:
         """Learning rate of optimiser step ``step`` (0-based)."""

@@ -38,12 +38,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.models.point_encoder import (
     Attention,
     PointEncoder,
     PointEncoderConfig,
-    _positive_int,
     check_points,
     mlp,
     seeded_init,
@@ -81,7 +80,7 @@ class DenoiserConfig:
         if isinstance(self.encoder, dict):
             object.__setattr__(self, "encoder", PointEncoderConfig(**self.encoder))
         for name in ("pose_dim", "cond_dim", "width", "heads", "layers", "time_dim", "pose_tokens", "mlp_ratio"):
-            _positive_int(owner, name, getattr(self, name))
+            require_int(getattr(self, name), f"{owner}.{name}")
         if self.width % self.heads:
             raise InvalidInputError(f"{owner}.width ({self.width}) must be a multiple of heads ({self.heads})")
         if self.time_dim % 2:

@@ -35,7 +35,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from equigrasp._io import atomic_path, atomic_write
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.grasp import Grasp
 
 METHOD = "grasp-evaluator"
@@ -68,9 +68,7 @@ class EvaluatorConfig:
     def __post_init__(self) -> None:
         require(isinstance(self.hand, str) and self.hand, f"EvaluatorConfig.hand must be a hand name, got {self.hand!r}")
         for name in ("num_points", "local_points", "point_width", "width", "depth"):
-            value = getattr(self, name)
-            require(isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= 1 << 16,
-                    f"EvaluatorConfig.{name} must be an integer in [1, 65536], got {value!r}")
+            require_int(getattr(self, name), f"EvaluatorConfig.{name}", 1, 1 << 16)
         require(isinstance(self.dropout, (int, float)) and not isinstance(self.dropout, bool)
                 and 0 <= self.dropout < 1, f"EvaluatorConfig.dropout must be in [0, 1), got {self.dropout!r}")
         require(self.max_penetration is None or (isinstance(self.max_penetration, (int, float))
@@ -187,7 +185,7 @@ class GraspEvaluator(nn.Module):
 
         cloud = check_cloud(cloud, "GraspEvaluator.score")
         require(cloud.shape[1] == 6, "GraspEvaluator.score needs a cloud with normals, (N, 6)")
-        require(isinstance(chunk, int) and chunk >= 1, f"chunk must be a positive integer, got {chunk!r}")
+        require_int(chunk, "chunk")
         was_training = self.training
         self.eval()
         try:

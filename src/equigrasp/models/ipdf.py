@@ -28,16 +28,12 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry import so3
 from equigrasp.geometry.rotation_grid import SO3_VOLUME, cell_volume, so3_grid
 
 MAX_GRID_LEVEL = 4  # level 5 is 2.4M MLP evaluations per example
 _ZERO_NORM = 1e-12  # vectors shorter than this (any dtype) count as zero for the frame
-
-
-def _int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -62,18 +58,13 @@ class IPDFConfig:
         object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
         for name, low in (("num_vectors", 1), ("invariant_dim", 0), ("mix_channels", 0),
                           ("fourier_components", 0), ("num_queries", 2)):
-            value = getattr(self, name)
-            if not _int(value) or value < low:
-                raise InvalidInputError(f"IPDFConfig.{name}={value!r} must be an int >= {low}")
-        if not self.hidden_sizes or not all(_int(h) and h > 0 for h in self.hidden_sizes):
-            raise InvalidInputError(
-                f"IPDFConfig.hidden_sizes={self.hidden_sizes!r} must be a non-empty list of ints > 0, e.g. [256, 256, 256]"
-            )
-        if not _int(self.grid_level) or not 0 <= self.grid_level <= MAX_GRID_LEVEL:
-            raise InvalidInputError(
-                f"IPDFConfig.grid_level={self.grid_level!r}; allowed: {list(range(MAX_GRID_LEVEL + 1))} "
-                "(72 * 8^level cells; 2 = 4608)"
-            )
+            require_int(getattr(self, name), f"IPDFConfig.{name}", low)
+        require(bool(self.hidden_sizes), "IPDFConfig.hidden_sizes must be a non-empty list, e.g. [256, 256, 256]")
+        for i, size in enumerate(self.hidden_sizes):
+            require_int(size, f"IPDFConfig.hidden_sizes[{i}]")
+        require_int(self.grid_level, "IPDFConfig.grid_level", 0)
+        require(self.grid_level <= MAX_GRID_LEVEL, f"IPDFConfig.grid_level={self.grid_level!r}; allowed: "
+                f"{list(range(MAX_GRID_LEVEL + 1))} (72 * 8^level cells; 2 = 4608)")
 
 
 def jitter_radius(num_cells: int) -> float:
@@ -202,7 +193,7 @@ class EquivariantIPDF(nn.Module):
         """
         invariant = self._check_xi(vectors, invariant)
         level = self.config.grid_level if level is None else level
-        require(_int(level) and 0 <= level <= MAX_GRID_LEVEL, f"level={level!r}; allowed: {list(range(MAX_GRID_LEVEL + 1))}")
+        require_int(level, "level", 0, MAX_GRID_LEVEL)
         grid = so3_grid(level, vectors.dtype).to(vectors.device)
         cells = self.frame(vectors).unsqueeze(1) @ grid
         return cells, self._logits(vectors, invariant, cells)
@@ -251,7 +242,7 @@ class EquivariantIPDF(nn.Module):
         Draw order from ``generator``: cell uniforms (B, n), directions (B, n, 3), radii (B, n).
         """
         so3.require_generator(generator, "EquivariantIPDF.sample")
-        require(_int(n) and n >= 1, f"n must be an int >= 1 (samples per example), got {n!r}")
+        require_int(n, "n")
         cells, f = self.grid_logits(vectors, invariant, level)
         batch, num, dtype, dev = f.shape[0], f.shape[1], f.dtype, f.device
         cdf = torch.cumsum(torch.softmax(f, dim=-1), dim=-1).contiguous()
@@ -276,7 +267,7 @@ class EquivariantIPDF(nn.Module):
              level: int | None = None) -> torch.Tensor:
         """Most likely rotation (B, 3, 3): the argmax cell (eq. 25's initial guess), refined by
         ``refine_steps`` of gradient ascent on ``f(R exp(w))`` with step halving (never lowers ``f``)."""
-        require(_int(refine_steps) and refine_steps >= 0, f"refine_steps must be an int >= 0, got {refine_steps!r}")
+        require_int(refine_steps, "refine_steps", 0)
         with torch.no_grad():
             cells, f = self.grid_logits(vectors, invariant, level)
             best_f, best = f.max(-1)

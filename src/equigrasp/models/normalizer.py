@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from equigrasp.errors import require
+from equigrasp.errors import require, require_int
 
 
 class Normalizer(torch.nn.Module):
@@ -24,7 +24,7 @@ class Normalizer(torch.nn.Module):
 
     def __init__(self, dim: int, min_std: float = 1e-3):
         super().__init__()
-        require(isinstance(dim, int) and dim >= 1, f"Normalizer dim must be a positive integer, got {dim!r}")
+        require_int(dim, "Normalizer dim")
         require(min_std > 0, f"min_std must be > 0, got {min_std}")
         self.dim, self.min_std = dim, float(min_std)
         self.register_buffer("mean", torch.zeros(dim))

@@ -26,13 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.pointcloud import farthest_point_sampling, knn
-
-
-def _positive_int(owner: str, name: str, value: object, minimum: int = 1) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise InvalidInputError(f"{owner}.{name} must be an integer >= {minimum}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -60,11 +55,9 @@ class PointEncoderConfig:
 
     def __post_init__(self) -> None:
         owner = "PointEncoderConfig"
-        _positive_int(owner, "num_tokens", self.num_tokens)
-        _positive_int(owner, "k", self.k)
-        _positive_int(owner, "width", self.width)
-        _positive_int(owner, "layers", self.layers, minimum=0)
-        _positive_int(owner, "heads", self.heads)
+        for name in ("num_tokens", "k", "width", "heads"):
+            require_int(getattr(self, name), f"{owner}.{name}")
+        require_int(self.layers, f"{owner}.layers", 0)
         if self.width % self.heads:
             raise InvalidInputError(f"{owner}.width ({self.width}) must be a multiple of heads ({self.heads})")
         if not isinstance(self.use_normals, bool):
@@ -77,7 +70,7 @@ class PointEncoderConfig:
 @contextlib.contextmanager
 def seeded_init(seed: int) -> Iterator[None]:
     """Run parameter initialisation from ``seed`` without touching the global CPU RNG state."""
-    _positive_int("seed", "value", seed, minimum=0)
+    require_int(seed, "seed", 0)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.pointcloud import knn
 from equigrasp.geometry.so3 import rot6d_to_matrix
 from equigrasp.models.sim3 import SIM3Encoder, Sim3EncoderConfig, normalize_cloud
@@ -68,8 +68,7 @@ class PretrainConfig:
         require(isinstance(self.encoder, Sim3EncoderConfig),
                 f"PretrainConfig.encoder must be a Sim3EncoderConfig or dict, got {type(self.encoder).__name__}")
         for name in ("num_recon_points", "pose_hidden", "shape_hidden"):
-            value = getattr(self, name)
-            require(isinstance(value, int) and value >= 1, f"PretrainConfig.{name} must be an int >= 1, got {value!r}")
+            require_int(getattr(self, name), f"PretrainConfig.{name}")
         require(self.reduction in REDUCTIONS, f"PretrainConfig.reduction must be one of {REDUCTIONS}, got {self.reduction!r}")
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.models.vn import VNInvariant
 from equigrasp.models.vn_encoders import (
     VNEncoderConfig,
@@ -54,8 +54,8 @@ class Sim3EncoderConfig:
                 f"Sim3EncoderConfig.vn must be a VNEncoderConfig or dict, got {type(self.vn).__name__}")
         require(self.backbone in BACKBONES,
                 f"Sim3EncoderConfig.backbone must be one of {tuple(BACKBONES)}, got {self.backbone!r}")
-        require(isinstance(self.min_points, int) and self.min_points >= max(2, self.vn.knn),
-                f"Sim3EncoderConfig.min_points must be an int >= max(2, vn.knn={self.vn.knn}), got {self.min_points!r}")
+        require_int(self.min_points, f"Sim3EncoderConfig.min_points (at least 2 and vn.knn = {self.vn.knn})",
+                    max(2, self.vn.knn))
 
     @property
     def dim(self) -> int:

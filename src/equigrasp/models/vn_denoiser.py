@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from equigrasp.errors import require
+from equigrasp.errors import require, require_int
 from equigrasp.geometry.pointcloud import farthest_point_sampling, knn
 from equigrasp.models.denoiser import timestep_embedding
 from equigrasp.models.point_encoder import (
@@ -72,9 +72,8 @@ class VNDenoiserConfig:
     def __post_init__(self) -> None:
         for name in ("pose_dim", "cond_dim", "num_tokens", "k", "channels", "width", "heads", "layers",
                      "time_dim", "pose_tokens", "mlp_ratio"):
-            value = getattr(self, name)
-            require(isinstance(value, int) and value >= 1, f"VNDenoiserConfig.{name} must be an int >= 1, got {value!r}")
-        require(self.vn_layers >= 0, f"VNDenoiserConfig.vn_layers must be >= 0, got {self.vn_layers}")
+            require_int(getattr(self, name), f"VNDenoiserConfig.{name}")
+        require_int(self.vn_layers, "VNDenoiserConfig.vn_layers", 0)
         require(self.width % self.heads == 0, f"width ({self.width}) must be a multiple of heads ({self.heads})")
         require(self.time_dim % 2 == 0, f"time_dim must be even, got {self.time_dim}")
         require(self.coord_scale > 0, f"coord_scale must be > 0, got {self.coord_scale}")

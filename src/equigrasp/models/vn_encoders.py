@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.pointcloud import knn as knn_search
 from equigrasp.geometry.so3 import check_last_dims
 from equigrasp.models.vn import (
@@ -61,9 +61,8 @@ class VNEncoderConfig:
 
     def __post_init__(self) -> None:
         for name in ("latent_dim", "out_dim", "num_layers", "num_heads", "mlp_ratio"):
-            value = getattr(self, name)
-            require(isinstance(value, int) and value >= 1, f"VNEncoderConfig.{name} must be an int >= 1, got {value!r}")
-        require(isinstance(self.knn, int) and self.knn >= 0, f"VNEncoderConfig.knn must be an int >= 0, got {self.knn!r}")
+            require_int(getattr(self, name), f"VNEncoderConfig.{name}")
+        require_int(self.knn, "VNEncoderConfig.knn", 0)
         require(self.pooling in POOLINGS, f"VNEncoderConfig.pooling must be one of {POOLINGS}, got {self.pooling!r}")
         require(self.latent_dim % self.num_heads == 0,
                 f"VNEncoderConfig.num_heads={self.num_heads} must divide latent_dim={self.latent_dim}")

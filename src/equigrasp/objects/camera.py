@@ -22,7 +22,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require_int
 from equigrasp.geometry.so3 import require_generator
 from equigrasp.objects.model import ObjectModel
 
@@ -45,8 +45,8 @@ class DepthCamera:
     def __post_init__(self) -> None:
         if not (self.fx > 0 and self.fy > 0):
             raise InvalidInputError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
-        if not (isinstance(self.width, int) and isinstance(self.height, int) and self.width > 0 and self.height > 0):
-            raise InvalidInputError(f"width and height must be positive integers, got {self.width} x {self.height}")
+        require_int(self.width, "width (pixels)")
+        require_int(self.height, "height (pixels)")
         pose = np.asarray(self.T_world_camera, dtype=np.float64)
         rotation = pose[:3, :3] if pose.shape == (4, 4) else None
         if rotation is None or not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6) or not np.allclose(

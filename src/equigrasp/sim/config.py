@@ -12,7 +12,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from equigrasp.errors import InvalidInputError, UnknownNameError
+from equigrasp.errors import InvalidInputError, UnknownNameError, require_int
 
 INTEGRATORS = ("euler", "implicit", "implicitfast", "rk4")
 CONES = ("pyramidal", "elliptic")
@@ -122,10 +122,8 @@ class ShakeConfig:
         if len(self.friction) != 3 or min(self.friction) < 0:
             raise InvalidInputError(f"ShakeConfig.friction={self.friction!r} must be 3 values >= 0 "
                                     "(sliding, torsional, rolling)")
-        if not isinstance(self.ramp_stages, int) or self.ramp_stages < 1:
-            raise InvalidInputError(f"ShakeConfig.ramp_stages={self.ramp_stages!r} must be an int >= 1")
-        if not isinstance(self.noslip_iterations, int) or self.noslip_iterations < 0:
-            raise InvalidInputError(f"ShakeConfig.noslip_iterations={self.noslip_iterations!r} must be an int >= 0")
+        require_int(self.ramp_stages, "ShakeConfig.ramp_stages")
+        require_int(self.noslip_iterations, "ShakeConfig.noslip_iterations", 0)
         if not 0 < self.pregrasp_scale <= 1 <= self.squeeze_scale:
             raise InvalidInputError(
                 f"ShakeConfig needs 0 < pregrasp_scale <= 1 <= squeeze_scale, got "

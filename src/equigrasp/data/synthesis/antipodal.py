@@ -38,7 +38,7 @@ import numpy as np
 import torch
 import trimesh
 
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require_int
 from equigrasp.geometry.so3 import require_generator
 from equigrasp.grasp import Grasp
 from equigrasp.hands.collision import primitive_mesh
@@ -91,9 +91,7 @@ class AntipodalConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "depth_range", tuple(float(d) for d in self.depth_range))
         for name in ("num_candidates", "approach_samples", "max_pairs", "object_points"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise InvalidInputError(f"AntipodalConfig.{name}={value!r} must be an int >= 1")
+            require_int(getattr(self, name), f"AntipodalConfig.{name}")
         if not (math.isfinite(self.friction) and self.friction > 0):
             raise InvalidInputError(f"AntipodalConfig.friction={self.friction!r} must be > 0 (e.g. 0.5)")
         for name in ("width_margin", "min_width", "max_penetration"):
@@ -371,23 +369,29 @@ class NoCandidatesError(InvalidInputError):
 # (GDN's evaluator and ACRONYM-style training need both; the default config gives ~90 %
 # positives). Measured lift-test positive rates: BENCHMARKS.md ("Synthesis").
 DATASET_CONFIG = AntipodalConfig(num_candidates=256, friction=1.0, ray_spread=1.0)
+PANDA_JUDGES = ("lift", "shake")  # the tests (judge registry names) that can label a panda shard, the default first
 
 
 def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lift: LiftConfig = _DEFAULT_LIFT, *,
-                seed: int = 0, judge_preset: str = "default", workers: int | None = None):
+                seed: int = 0, judge_preset: str = "default", judge_name: str = "lift", workers: int | None = None):
     """Antipodal candidates on ``object_id``, labelled by the lift-and-shake test, as a Shard.
 
-    ``success`` / ``reason`` are the lift-and-shake verdicts (positives and negatives kept).
+    ``success`` / ``reason`` are the verdicts of ``judge_name`` (positives and negatives kept):
+    the lift-and-shake test (``"lift"``, the default) or the shared shake test (``"shake"``).
     Metrics (B rows): ``width``, ``cone_angle`` (the larger of the two, rad), ``penetration``
     (open pose, m), ``lift_displacement`` (m), ``lift_time_held`` (s), and the shared judge's
     verdict ``judge_<preset>`` (0/1) with ``shake_displacement``, ``shake_rotation`` and
-    ``shake_passed`` (B, 6). Attrs: both configs, seed, sampling counts, seconds per stage.
+    ``shake_passed`` (B, 6); labelled by the shake test, also the lift test's verdict
+    ``judge_lift`` (0/1). Attrs: both configs, seed, ``judge_name``, sampling counts, seconds per
+    stage.
 
     Args:
         object_id: a built-in object id, e.g. ``"primitives/box_x100_y060_z025"``.
         seed: base seed; the generator of sampling (and of random lift orientations) is seeded
             with :func:`~equigrasp.data.synthesis.pipeline.object_seed` of it and the object id.
         judge_preset: preset of :func:`equigrasp.sim.judge_grasps` (run serially).
+        judge_name: which test labels the candidates, ``"lift"`` or ``"shake"`` (the names of
+            the judge registry, :mod:`equigrasp.eval.judges`).
         workers: processes for the lift test (default: all CPUs).
 
     Raises:
@@ -400,6 +404,8 @@ def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lif
     from equigrasp.objects import load_object
     from equigrasp.sim import judge_grasps
 
+    if judge_name not in PANDA_JUDGES:
+        raise InvalidInputError(f"panda_shard(judge_name={judge_name!r}): choose one of {', '.join(PANDA_JUDGES)}")
     hand, obj = get_hand("panda"), load_object(object_id)
     generator = torch.Generator().manual_seed(object_seed(seed, object_id))
     grasps, info = antipodal_candidates(hand, obj, config, generator=generator)
@@ -421,10 +427,15 @@ def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lif
         "shake_rotation": np.stack([r.rotations for r in judged]),
         "shake_passed": np.stack([r.passed for r in judged]).astype(np.float32),
     }
+    labels = lifted
+    if judge_name == "shake":
+        labels = judged
+        metrics["judge_lift"] = np.array([r.success for r in lifted], dtype=np.float32)
     counts = {k: info[k] for k in ("samples", "ray_hits", "antipodal", "fitting", "placed", "collision_free")}
     attrs = {"generator": "antipodal", "hand": hand.name, "seed": seed, "judge_preset": judge_preset,
+             "judge_name": judge_name,
              "antipodal_config": dataclasses.asdict(config), "lift_config": dataclasses.asdict(lift),
              "counts": counts, "seconds": info["seconds"] + lift_seconds + judge_seconds,
              "stage_seconds": {"sampling": info["seconds"], "lift": lift_seconds, "judge": judge_seconds}}
-    return Shard(grasp=grasps, success=np.array([r.success for r in lifted], dtype=bool),
-                 reason=tuple(r.reason for r in lifted), metrics=metrics, attrs=attrs)
+    return Shard(grasp=grasps, success=np.array([r.success for r in labels], dtype=bool),
+                 reason=tuple(r.reason for r in labels), metrics=metrics, attrs=attrs)

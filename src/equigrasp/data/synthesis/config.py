@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require_int
 
 ROTATION_REPRESENTATIONS = ("rot6d", "axis_angle")
 SELF_PENETRATION_TERMS = ("primitive", "keypoint")
@@ -105,9 +105,7 @@ class SynthesisConfig:
                 raise InvalidInputError(f"SynthesisConfig.{name} must be a finite number > 0, got {value!r}")
         for name in ("num_contacts", "num_object_points", "batch_size", "iterations", "step_size_period",
                      "annealing_period"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise InvalidInputError(f"SynthesisConfig.{name} must be an integer >= 1, got {value!r}")
+            require_int(getattr(self, name), f"SynthesisConfig.{name}")
         if not 0.0 < self.temperature_decay <= 1.0:
             raise InvalidInputError(f"SynthesisConfig.temperature_decay must be in (0, 1], got {self.temperature_decay!r}")
         if not math.isfinite(self.distance_upper):
@@ -134,8 +132,8 @@ class SynthesisConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise InvalidInputError(f"SynthesisConfig.{name} must be a finite number >= 0, got {value!r}")
-        if not isinstance(self.first_step, int) or isinstance(self.first_step, bool) or not \
-                0 <= self.first_step < self.iterations:
+        require_int(self.first_step, "SynthesisConfig.first_step", 0)
+        if not self.first_step < self.iterations:
             raise InvalidInputError(f"SynthesisConfig.first_step must be an integer in [0, iterations="
                                     f"{self.iterations}), got {self.first_step!r}")
         steps = self.prune_steps

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.so3 import exp, require_generator
 from equigrasp.grasp import Grasp
 
@@ -158,7 +158,7 @@ class GraspLibrary:
         if not (root / "splits.json").is_file() or not (root / "index.json").is_file():
             raise InvalidInputError(f"flywheel source {root}: not a dataset folder (no splits.json or index.json); "
                                     "give one made by `equigrasp synth`, e.g. datasets/shadow-v1")
-        require(isinstance(neighbours, int) and neighbours >= 1, f"neighbours must be >= 1, got {neighbours!r}")
+        require_int(neighbours, "neighbours")
         index = load_index(root)
         self.root, self.neighbours = root, neighbours
         self.hand = index.get("info", {}).get("hand")

@@ -43,7 +43,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from equigrasp.data.shards import JUDGE_PREFIX, Shard, check_keep_failed, thin_failed
+from equigrasp.data.shards import JUDGE_PREFIX, Shard, thin_failed
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.data.synthesis.energy import (
     TERM_NAMES,
@@ -51,7 +51,7 @@ from equigrasp.data.synthesis.energy import (
     chosen_contacts,
 )
 from equigrasp.data.synthesis.optimise import SynthesisResult, synthesis_device, synthesise
-from equigrasp.errors import InvalidInputError
+from equigrasp.errors import InvalidInputError, require_int
 from equigrasp.metrics.contact import penetration_depth
 from equigrasp.metrics.forces import hand_q1
 from equigrasp.grasp import Grasp
@@ -99,7 +99,7 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1 or None, got {max_rounds}, "
                                 f"{target_passed}")
-    keep_failed = None if keep_failed is None else check_keep_failed(keep_failed)
+    keep_failed = None if keep_failed is None else require_int(keep_failed, "keep_failed", 0)
     also_judge = check_also_judge(judge, also_judge)
     hand = get_hand(hand_name) if hand is None else hand
     obj = load_object(object_id) if obj is None else obj

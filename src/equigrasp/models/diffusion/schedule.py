@@ -22,7 +22,7 @@ import math
 import numpy as np
 import torch
 
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.geometry.so3 import require_generator
 
 SCHEDULE_KINDS = ("linear", "scaled_linear", "cosine")
@@ -47,8 +47,7 @@ class NoiseSchedule:
 
     def __post_init__(self) -> None:
         n = self.num_train_timesteps
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise InvalidInputError(f"num_train_timesteps must be a positive int, got {n!r}")
+        require_int(n, "num_train_timesteps")
         if self.kind not in SCHEDULE_KINDS:
             raise InvalidInputError(f"kind must be one of {SCHEDULE_KINDS}, got {self.kind!r}")
         b0, b1 = self.beta_start, self.beta_end
@@ -163,7 +162,7 @@ class NoiseSchedule:
     def sample_timesteps(self, batch: int, generator: torch.Generator, device=None) -> torch.Tensor:
         """(batch,) long training timesteps, uniform on {0, ..., T-1}."""
         require_generator(generator, "NoiseSchedule.sample_timesteps")
-        require(isinstance(batch, int) and batch >= 1, f"batch must be a positive int, got {batch!r}")
+        require_int(batch, "batch")
         t = torch.randint(0, self.num_train_timesteps, (batch,), generator=generator, device=generator.device)
         return t.to(device) if device is not None else t
 
