@@ -409,3 +409,48 @@ def test_only_makes_the_named_split_first_and_may_use_another_config(tmp_path):
     run_synthesis("shadow", OBJECTS, out, stream=log, **kwargs)
     assert "4 already done, 0 to make" in log.getvalue()
     assert [p["only"] for p in load_index(out)["info"]["parts"]] == [["train_1"], ["test"]]
+
+
+def test_the_labelling_judge_is_chosen_by_its_registry_name(tmp_path, capsys):
+    from equigrasp.cli import main
+    from equigrasp.data.synthesis.runner import check_label_judge, label_judges
+    from equigrasp.eval.judges import JUDGES
+
+    for hand in ("shadow", "allegro", "leap", "panda"):
+        assert set(label_judges(hand)) <= set(JUDGES)
+    assert check_label_judge("panda", None) == "lift" and check_label_judge("shadow", None) == "shake"
+    with pytest.raises(InvalidInputError, match="cannot label shadow grasps; choose shake"):
+        run_synthesis("shadow", OBJECTS, tmp_path, config=TINY, judge_name="lift", workers=1, stream=io.StringIO())
+    assert not (tmp_path / "shards").exists()
+    code = main(["synth", "--hand", "shadow", "--objects", OBJECTS[0], "--out", str(tmp_path), "--judge-name", "lift"])
+    assert code == 2 and "cannot label shadow grasps" in capsys.readouterr().err
+    code = main(["synth", "--hand", "panda", "--objects", OBJECTS[0], "--out", str(tmp_path), "--judge-name", "drop"])
+    assert code == 2 and "invalid choice: 'drop' (choose from 'shake', 'lift')" in capsys.readouterr().err
+    assert not (tmp_path / "shards").exists()
+
+
+def test_panda_shards_are_labelled_by_the_named_judge_and_resumes_keep_it(tmp_path, monkeypatch):
+    import json
+
+    import equigrasp.data.synthesis.antipodal as antipodal
+
+    monkeypatch.setattr(antipodal, "DATASET_CONFIG", antipodal.DATASET_CONFIG.replace(num_candidates=6))
+    box = "primitives/box_x100_y060_z025"
+    kwargs = dict(workers=1, stream=io.StringIO())
+    run_synthesis("panda", [box], tmp_path / "lift", **kwargs)
+    run_synthesis("panda", [box], tmp_path / "shake", judge_name="shake", **kwargs)
+    lift, shake = (read_shard(shard_path(tmp_path / name, box)) for name in ("lift", "shake"))
+    np.testing.assert_array_equal(lift.grasp.joints.numpy(), shake.grasp.joints.numpy())  # the same candidates
+    assert lift.attrs["judge_name"] == "lift" and shake.attrs["judge_name"] == "shake"
+    np.testing.assert_array_equal(shake.success, shake.metrics["judge_default"] == 1)  # the shake test's verdicts
+    np.testing.assert_array_equal(shake.metrics["judge_lift"] == 1, lift.success)  # the lift test's, kept
+    assert set(shake.reason) <= {"passed", "push", "penetration"}
+    assert load_index(tmp_path / "shake")["info"]["judge_name"] == "shake"
+    with pytest.raises(InvalidInputError, match="judge_name"):
+        run_synthesis("panda", [box], tmp_path / "shake", **kwargs)  # the default, lift, on a shake-labelled folder
+    index = json.loads((tmp_path / "lift" / "index.json").read_text())
+    del index["info"]["judge_name"]  # as written before the option existed: the hand's default
+    (tmp_path / "lift" / "index.json").write_text(json.dumps(index))
+    run_synthesis("panda", [box], tmp_path / "lift", judge_name="lift", **kwargs)
+    with pytest.raises(InvalidInputError, match="judge_name='lift'"):
+        run_synthesis("panda", [box], tmp_path / "lift", judge_name="shake", **kwargs)

@@ -23,6 +23,7 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError("--target-passed needs --max-rounds > 1 (one round is one batch: nothing to stop early)")
     command = shlex.join(["equigrasp", *args.argv])
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
+                          judge_name=args.judge_name,
                           target_passed=args.target_passed, max_rounds=args.max_rounds, keep_failed=args.keep_failed,
                           scales=_scales(args.scales), also_judge=_names(args.also_judge),
                           splits_from=args.splits_from, flywheel_from=args.flywheel_from, device=args.device,
@@ -52,6 +53,8 @@ def _names(text: str | None) -> list[str]:
 
 
 def add_parser(sub) -> None:
+    from equigrasp.eval.judges import judge_names
+
     p = sub.add_parser("synth", help="synthesise and judge grasps, one dataset shard per object")
     p.add_argument("--hand", required=True, help="hand name (see `equigrasp hands`)")
     p.add_argument("--objects", required=True,
@@ -71,6 +74,10 @@ def add_parser(sub) -> None:
     p.add_argument("--keep-failed", type=int, default=None, metavar="K",
                    help="keep every passing candidate but only the first K failing ones per object (default: all)")
     p.add_argument("--seed", type=int, default=0, help="base seed (each object's is derived from it)")
+    p.add_argument("--judge-name", default=None, choices=judge_names(),
+                   help="judge whose verdict labels the candidates (labels/success), as `equigrasp eval --judge`: "
+                   "shake (the shake test), lift (the lift test of parallel-jaw grasps) (default: lift for panda, "
+                   "shake for the dexterous hands, whose only choice it is)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
     p.add_argument("--also-judge", default=None, metavar="PRESETS",
                    help="comma-separated further shake-test presets; each candidate's verdict is metric judge_<preset>")

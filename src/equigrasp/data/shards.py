@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from equigrasp._io import atomic_path, atomic_write, read_document
-from equigrasp.errors import InvalidInputError, require
+from equigrasp.errors import InvalidInputError, require, require_int
 from equigrasp.grasp import Grasp, write_float32
 
 INDEX_FORMAT = "equigrasp-dataset"
@@ -120,13 +120,6 @@ class Shard:
         return passing
 
 
-def check_keep_failed(value) -> int:
-    """``value`` as an int if it is a count >= 0 (how many failing grasps a shard keeps), else a clear error."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise InvalidInputError(f"keep_failed must be an integer >= 0, got {value!r}")
-    return int(value)
-
-
 def thin_failed(shard: Shard, keep_failed: int) -> Shard:
     """``shard`` with every passing grasp and only its first ``keep_failed`` failing ones.
 
@@ -139,7 +132,7 @@ def thin_failed(shard: Shard, keep_failed: int) -> Shard:
     before thinning; ``judge_passed`` only where the shard has ``judge_*`` verdicts) and
     ``keep_failed``: the smaller of ``keep_failed`` and the one the shard already had (what an
     earlier thinning dropped stays dropped)."""
-    keep_failed = min(check_keep_failed(keep_failed), int(shard.attrs.get("keep_failed", keep_failed)))
+    keep_failed = min(require_int(keep_failed, "keep_failed", 0), int(shard.attrs.get("keep_failed", keep_failed)))
     passing = shard.passes_any()
     keep = np.sort(np.concatenate([np.flatnonzero(passing), np.flatnonzero(~passing)[:keep_failed]]))
     attrs = shard.attrs | {"candidates": shard.candidates, "reasons": shard.reason_counts(),

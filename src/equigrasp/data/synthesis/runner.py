@@ -47,7 +47,6 @@ from pathlib import Path
 import numpy as np
 
 from equigrasp.data.shards import (
-    check_keep_failed,
     finished_objects,
     load_index,
     read_shard,
@@ -67,12 +66,15 @@ from equigrasp.progress import Progress
 def synthesise_object(hand_name: str, object_id: str, out: str, config: SynthesisConfig | None,
                       seed: int, judge: str, target_passed: int | None = None, max_rounds: int = 1,
                       keep_failed: int | None = None, also_judge: Sequence[str] = (),
-                      flywheel_from: str | None = None, device: str = "cpu", extend: bool = False) -> dict:
+                      flywheel_from: str | None = None, device: str = "cpu", extend: bool = False, *,
+                      judge_name: str | None = None) -> dict:
     """One task: make the object's shard (``extend``: top up the one in ``out``; ``flywheel_from``:
-    start from that dataset's training grasps) and write it; returns its index entry."""
+    start from that dataset's training grasps; ``judge_name``: the test that labels it, one of
+    :func:`label_judges`, default the hand's) and write it; returns its index entry."""
     import torch
 
     torch.set_num_threads(1)  # as the executor's workers run (it restores the caller's when run in its process)
+    judge_name = check_label_judge(hand_name, judge_name)
     if hand_name == "panda":
         from equigrasp.data.synthesis.antipodal import (
             DATASET_CONFIG,
@@ -81,7 +83,8 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
         )
 
         try:
-            shard = panda_shard(object_id, DATASET_CONFIG, seed=seed, judge_preset=judge, workers=1)
+            shard = panda_shard(object_id, DATASET_CONFIG, seed=seed, judge_preset=judge, judge_name=judge_name,
+                                workers=1)
         except NoCandidatesError as exc:  # e.g. wider than the gripper everywhere: recorded, not retried
             shard = empty_shard(hand_name, object_id, str(exc))
         if also_judge and len(shard.grasp):
@@ -101,6 +104,29 @@ def synthesise_object(hand_name: str, object_id: str, out: str, config: Synthesi
     return {"object_id": object_id, "grasps": len(shard.grasp), "candidates": shard.candidates,
             "passed": int(shard.success.sum()), "judge_passed": shard.judge_counts() or {},
             "seconds": shard.attrs.get("seconds", float("nan"))}
+
+
+def label_judges(hand_name: str) -> tuple[str, ...]:
+    """The judges (by their names in the judge registry, :mod:`equigrasp.eval.judges`) that can
+    label this hand's candidates, its default first: ``lift`` or ``shake`` for the Panda's
+    antipodal grasps, ``shake`` for the dexterous hands (the lift test holds parallel-jaw grasps)."""
+    if hand_name != "panda":
+        return ("shake",)
+    from equigrasp.data.synthesis.antipodal import PANDA_JUDGES
+
+    return PANDA_JUDGES
+
+
+def check_label_judge(hand_name: str, judge_name: str | None) -> str:
+    """``judge_name`` (None: the hand's default) if it can label ``hand_name``'s candidates, else a
+    clear error naming those that can."""
+    allowed = label_judges(hand_name)
+    if judge_name is None:
+        return allowed[0]
+    if judge_name not in allowed:
+        raise InvalidInputError(f"judge {judge_name!r} cannot label {hand_name} grasps; choose "
+                                f"{' or '.join(allowed)} (--judge-name; the lift test holds parallel-jaw grasps only)")
+    return judge_name
 
 
 def _judged_also(shard, also_judge: Sequence[str]):
@@ -131,7 +157,8 @@ def empty_shard(hand_name: str, object_id: str, reason: str):
 
 # What a resumed run must share with the shards already in its folder; the limits may only grow.
 _BUILD_KEYS = ("hand", "seed", "judge", "synthesis", "splits_from")
-_BUILD_DEFAULTS = {"also_judge": [], "flywheel_from": None}  # compared also with an index written before the key existed
+# Compared also with an index written before the key existed (and ``judge_name``, whose default is the hand's).
+_BUILD_DEFAULTS = {"also_judge": [], "flywheel_from": None}
 _LIMIT_KEYS = ("target_passed", "max_rounds")
 _SHRINK_KEYS = ("keep_failed",)
 _PART_KEYS = ("synthesis", "flywheel_from")  # may differ between runs that name their objects (``only``)  # may only shrink: what a thinned shard dropped cannot come back
@@ -139,7 +166,7 @@ _PART_KEYS = ("synthesis", "flywheel_from")  # may differ between runs that name
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
-                  target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
+                  judge_name: str | None = None, target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
                   scales: Sequence[float] = (), also_judge: Sequence[str] = (),
                   splits_from: str | os.PathLike | None = None, flywheel_from: str | os.PathLike | None = None,
                   device: str = "cpu", only: Sequence[str] = (), workers: int | None = None,
@@ -150,7 +177,11 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         hand_name: registered hand; objects: a spec for :func:`select_objects`.
         out: the dataset folder (created). One run at a time per folder (a lock file says so).
         config: dexterous synthesis config (ignored for ``panda``).
-        seed: base seed; judge: shake-test preset (``labels/success``).
+        seed: base seed; judge: shake-test preset (``labels/success`` of dexterous hands; the
+            panda's ``judge_<preset>`` metric, or its labels with ``judge_name="shake"``).
+        judge_name: the judge registry's test that labels the candidates (``labels/success``),
+            one of :func:`label_judges`: ``lift`` (panda's default) or ``shake`` (the dexterous
+            hands' default and only choice).
         scales: also build every selected object at these scales. Objects and instances outside
             the hand's graspable range are left out either way (:func:`build_objects`; index
             ``info["out_of_range"]`` says which and why).
@@ -187,11 +218,12 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
 
     get_hand(hand_name)  # unknown names fail here, before any worker starts
     get_preset(judge)
+    judge_name = check_label_judge(hand_name, judge_name)
     also_judge = list(check_also_judge(judge, also_judge))
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1, got {max_rounds}, {target_passed}")
     if keep_failed is not None:
-        keep_failed = check_keep_failed(keep_failed)
+        keep_failed = require_int(keep_failed, "keep_failed", 0)
     if workers is not None:
         require_int(workers, "workers")
     ids, scales, out_of_range = build_objects(hand_name, objects, scales)
@@ -204,7 +236,8 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     device = str(synthesis_device(device))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge, "also_judge": also_judge,
+    meta = {"hand": hand_name, "objects": ids, "seed": seed, "judge": judge, "judge_name": judge_name,
+            "also_judge": also_judge,
             "scales": scales, "splits_from": None if splits_from is None else str(splits_from),
             "flywheel_from": None if flywheel_from is None else str(flywheel_from),
             "target_passed": target_passed, "max_rounds": max_rounds, "keep_failed": keep_failed,
@@ -240,13 +273,15 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
               + f", {len(ids) - len(todo)} already done, "
               f"{len(todo) - len(short)} to make, {len(short)} to top up"
               + (f", {thinned} thinned to {keep_failed} failing grasps" if thinned else "") + f" -> {out}", file=stream)
-        args = (hand_name, str(out), config, seed, judge, target_passed, max_rounds, keep_failed, also_judge,
-                run_options["flywheel_from"], device)
+        shared = {"hand_name": hand_name, "out": str(out), "config": config, "seed": seed, "judge": judge,
+                  "judge_name": judge_name, "target_passed": target_passed, "max_rounds": max_rounds,
+                  "keep_failed": keep_failed, "also_judge": also_judge, "flywheel_from": run_options["flywheel_from"],
+                  "device": device}
         progress = Progress(len(todo), "objects", stream=stream, enabled=bool(todo))
         failed: dict[str, str] = {}
         backend = "process" if ray_address is None else "ray"
         address = None if ray_address in (None, "local") else ray_address
-        for outcome in parallel_outcomes(_synthesise, todo, setup_args=args, backend=backend, workers=workers,
+        for outcome in parallel_outcomes(_synthesise, todo, setup_args=(shared,), backend=backend, workers=workers,
                                          address=address, start_method="spawn", chunk=1):
             _settle(todo[outcome.index][0], outcome.result, progress, out, stream, failed)
         index = write_index(out, meta | {"failed": failed})
@@ -292,12 +327,13 @@ def _check_resume(out: Path, meta: dict, done: dict, *, parted: bool = False) ->
         return
     old = load_index(out).get("info", {})
     free = _PART_KEYS if parted else ()
+    defaults = _BUILD_DEFAULTS | {"judge_name": label_judges(old.get("hand", meta["hand"]))[0]}
     changed = [k for k in _BUILD_KEYS if k in old and k not in free and old[k] != meta[k]]
-    changed += [k for k, default in _BUILD_DEFAULTS.items() if k not in free and old.get(k, default) != meta[k]]
+    changed += [k for k, default in defaults.items() if k not in free and old.get(k, default) != meta[k]]
     changed += [k for k in _LIMIT_KEYS if k in old and _limit(old[k]) > _limit(meta[k])]
     changed += [k for k in _SHRINK_KEYS if k in old and _limit(old[k]) < _limit(meta[k])]
     if changed:
-        was = ", ".join(f"{k}={old.get(k, _BUILD_DEFAULTS.get(k))!r}" for k in changed if k != "synthesis")
+        was = ", ".join(f"{k}={old.get(k, defaults.get(k))!r}" for k in changed if k != "synthesis")
         raise InvalidInputError(f"{out} holds shards built with other options ({', '.join(changed)} differ: {was}); "
                                 "rerun with the same options, or choose a new --out")
 
@@ -348,7 +384,8 @@ def _with_history(out: Path, meta: dict, done: dict) -> dict:
     command = meta.get("command") or (  # a call from Python: what it did, so the recipe has no gap
         f"run_synthesis({meta['hand']!r}, {','.join(meta['objects'])!r}, seed={meta['seed']}, judge={meta['judge']!r}, "
         f"target_passed={meta['target_passed']}, max_rounds={meta['max_rounds']}, keep_failed={meta['keep_failed']}"
-        + "".join(f", {k}={meta[k]!r}" for k in ("also_judge", "splits_from") if meta[k]) + ")")
+        + "".join(f", {k}={meta[k]!r}" for k in ("also_judge", "splits_from") if meta[k])
+        + (f", judge_name={meta['judge_name']!r}" if meta["judge_name"] != label_judges(meta["hand"])[0] else "") + ")")
     if history[-1:] != [command]:
         history.append(command)
     objects = list(dict.fromkeys(list(old.get("objects", [])) + list(meta["objects"])))
@@ -457,7 +494,9 @@ def _settle(object_id: str, result, progress: Progress, out: Path, stream, faile
     _report(entry, progress, out, stream)
 
 
-def _synthesise(args: tuple, job: tuple[str, bool]) -> dict:
-    """One task of the executor: ``job`` is (object id, extend), ``args`` the run's shared arguments."""
+def _synthesise(state: tuple[dict], job: tuple[str, bool]) -> dict:
+    """One task of the executor: ``job`` is (object id, extend), ``state`` holds the run's shared
+    keyword arguments of :func:`synthesise_object`."""
+    (shared,) = state
     object_id, extend = job
-    return synthesise_object(args[0], object_id, *args[1:], extend=extend)
+    return synthesise_object(object_id=object_id, extend=extend, **shared)
