@@ -132,8 +132,8 @@ def parallel_outcomes(fn: Callable[[Any, Any], Any], items: Sequence, *, setup: 
         address: Ray cluster address; None runs Ray locally.
         start_method: multiprocessing start method for ``"process"`` (default: fork on Linux,
             else spawn).
-        chunk: items per task (default: up to 8 for the process pool, keeping 4 tasks per worker,
-            and 8 for Ray; 1 for long items).
+        chunk: items per task (default: up to 8 for the process pool, with at least 4 tasks per
+            worker, and 8 for Ray; give 1 for long items).
     """
     check_backend(backend, workers)
     if chunk is not None:
