@@ -267,6 +267,64 @@ def table(out: dict) -> str:
     return "\n".join(lines) + f"\n\n{out['n']} grasps an object ({sizes}), preset {out['preset']}"
 
 
+# ------------------------------------------------------------------------------------ one-step denoising
+@torch.no_grad()
+def denoised(model, cloud: torch.Tensor, truth: Grasp, t: int, generator: torch.Generator) -> Grasp:
+    """Stage 3's one-step estimate of ``truth`` (its own wrist rotations) from ``truth`` noised
+    to step ``t`` (the forward process): how precisely the network places a grasp it has seen,
+    apart from which grasp the sampler's chain settles on."""
+    cfg = model.config
+    n = len(truth)
+    points = cloud[None, :, :3]
+    features = model.features(points)
+    R = truth.rotation.float()
+    sub = torch.randperm(points.shape[1], generator=generator)[:cfg.denoiser_points]
+    shape, scale = model.shape_condition(features)
+    tokens = model.denoiser.encode_points(points[:, sub] - features.centroid[:, None, :])
+    pose = model.pose_vector(R, truth.translation.float(), truth.joints.float(), features.centroid)
+    h0 = model.normalizer.normalize(pose)
+    steps = torch.full((n,), int(t), dtype=torch.long)
+    h_t = cfg.schedule.add_noise(h0, torch.randn(h0.shape, generator=generator), steps)
+    x0 = cfg.schedule.to_eps_x0(cfg.prediction, model.denoiser(h_t, steps, tokens, model.stage3_frame(R, n), shape,
+                                                                scale), h_t, steps)[1]
+    R, t_hat, q = model.split_pose(model.normalizer.unnormalize(x0), R)
+    q = torch.minimum(torch.maximum(q, model.joint_limits[:, 0]), model.joint_limits[:, 1])
+    return Grasp(cfg.hand, R, model.object_translation(R, t_hat, features.centroid), q, truth.joint_names)
+
+
+def reconstruct(args) -> None:
+    """Judge stage 3's one-step reconstructions of the dataset's passing grasps at several noise
+    levels; with the joint and wrist-position errors against the grasps themselves."""
+    from equigrasp.methods.geodexgrasp import GeoDexGrasp
+
+    torch.set_num_threads(args.threads)
+    data = Path(args.data)
+    model = GeoDexGrasp.from_pretrained(args.model)
+    if model.config.stage3 != "vn":
+        sys.exit("reconstruct reads the VN stage 3 only")
+    bench = Ladder(model, data, args.n, args.seed)
+    objects = pick_objects(data, args.objects)
+    lines = ["| split | t (of T) | alpha_bar_t | success / clean / pen. mm | joint error deg | wrist error mm |",
+             "|---|---|---|---|---|---|"]
+    for split, ids in objects.items():
+        for t in [int(x) for x in args.steps.split(",")]:
+            ok = clean = total = 0
+            pens, joint_err, wrist_err = [], [], []
+            for object_id in ids:
+                truth = cycled(bench.passing(object_id), args.n)
+                guess = denoised(model, bench.cloud(object_id), truth, t, bench.generator(object_id, f"t{t}"))
+                cell = judge_row(guess, object_id, args.preset, args.workers)
+                ok, clean, total = ok + cell["success"], clean + cell["clean"], total + cell["n"]
+                pens.append(cell["penetration_mm"])
+                joint_err.append(float((guess.joints - truth.joints.float()).abs().mean()) * 180 / np.pi)
+                wrist_err.append(1e3 * float((guess.translation - truth.translation.float()).norm(dim=1).mean()))
+            abar = model.config.schedule.alpha_bar(t)
+            lines.append(f"| {split} | {t} | {abar:.3g} | {100 * ok / total:.1f} % / {100 * clean / total:.1f} % / "
+                         f"{np.mean(pens):.1f} | {np.mean(joint_err):.2f} | {np.mean(wrist_err):.2f} |")
+            print(lines[-1], file=sys.stderr, flush=True)
+    print("\n".join(lines))
+
+
 # ------------------------------------------------------------------------------------ subsets
 def subset(args) -> None:
     data, out = Path(args.data).resolve(), Path(args.out)
@@ -291,6 +349,16 @@ def subset(args) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("reconstruct", help="judge stage 3's one-step reconstructions of noised dataset grasps")
+    r.add_argument("--model", required=True)
+    r.add_argument("--data", required=True)
+    r.add_argument("--objects", default="train:6")
+    r.add_argument("--steps", default="0,10,30,50,70,90", help="noise steps t (comma-separated)")
+    r.add_argument("--n", type=int, default=16)
+    r.add_argument("--preset", default="default")
+    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--threads", type=int, default=1)
+    r.add_argument("--seed", type=int, default=0)
     p = sub.add_parser("ladder", help="judge every rung of the ladder")
     p.add_argument("--model", required=True)
     p.add_argument("--data", required=True)
@@ -308,7 +376,7 @@ def main() -> None:
     s.add_argument("--objects", required=True, help="comma-separated object ids")
     s.add_argument("--out", required=True)
     args = parser.parse_args()
-    ladder(args) if args.command == "ladder" else subset(args)
+    {"ladder": ladder, "reconstruct": reconstruct, "subset": subset}[args.command](args)
 
 
 if __name__ == "__main__":
