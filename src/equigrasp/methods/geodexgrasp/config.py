@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from equigrasp.errors import require
+from equigrasp.errors import require, require_int
 from equigrasp.models.denoiser import DenoiserConfig
 from equigrasp.models.diffusion import sampler_names
 from equigrasp.models.diffusion.schedule import PREDICTIONS, TIMESTEP_SPACINGS, NoiseSchedule
@@ -121,8 +121,7 @@ class GeoDexGraspConfig:
         require(self.timestep_spacing in TIMESTEP_SPACINGS,
                 f"timestep_spacing must be one of {TIMESTEP_SPACINGS}, got {self.timestep_spacing!r}")
         for name in ("num_points", "denoiser_points", "sampler_steps", "physics_ramp_steps", "hand_points"):
-            value = getattr(self, name)
-            require(isinstance(value, int) and value >= 1, f"{name} must be an integer >= 1, got {value!r}")
+            require_int(getattr(self, name), name)
         require(self.denoiser_points <= self.num_points,
                 f"denoiser_points ({self.denoiser_points}) must not exceed num_points ({self.num_points})")
         require(self.sampler_steps <= self.schedule.num_train_timesteps,
