@@ -409,6 +409,8 @@ def test_only_makes_the_named_split_first_and_may_use_another_config(tmp_path):
     run_synthesis("shadow", OBJECTS, out, stream=log, **kwargs)
     assert "4 already done, 0 to make" in log.getvalue()
     assert [p["only"] for p in load_index(out)["info"]["parts"]] == [["train_1"], ["test"]]
+    run_synthesis("shadow", OBJECTS, out, only=["test"], stream=io.StringIO(), **(kwargs | {"config": other}))
+    assert [p["only"] for p in load_index(out)["info"]["parts"]] == [["train_1"], ["test"]]  # not twice
 
 
 def test_the_labelling_judge_is_chosen_by_its_registry_name(tmp_path, capsys):

@@ -356,11 +356,14 @@ def _selected(out: Path, ids: list[str], only: Sequence[str]) -> list[str]:
 
 def _with_part(out: Path, meta: dict, only: Sequence[str], done: dict) -> dict:
     """``meta`` with this run's part in ``parts`` (what ``only`` selected, the options that make
-    it); the folder's own options stay those of its first run."""
+    it, the command; a rerun of the same part with the same options is not recorded twice, one
+    with other options is added, so the record says how every shard was made); the folder's own
+    options stay those of its first run."""
     old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else {}
     part = {"only": list(only), "command": meta.get("command"), "preset": meta.get("preset")}
     part |= {k: meta[k] for k in _PART_KEYS}
-    parts = [p for p in old.get("parts", []) if p["only"] != list(only)]
+    same = {k: part[k] for k in ("only", "preset", *_PART_KEYS)}
+    parts = [p for p in old.get("parts", []) if {k: p.get(k) for k in same} != same]
     folder = {k: old.get(k, _BUILD_DEFAULTS.get(k)) for k in (*_PART_KEYS, "preset") if old}
     return meta | folder | {"parts": [*parts, part]}
 
