@@ -55,7 +55,7 @@ from equigrasp.objects import load_object
 from equigrasp.sim import judge_grasps
 
 ROWS = ("full", "oracle_rotation", "oracle_rt", "mean_joints", "geometric", "geometric_ipdf", "mixed", "retrieval",
-        "retrieval_ranked", "dataset")
+        "retrieval_ranked", "retrieval_evaluator", "dataset")
 PROPOSALS = 16  # geometric rotations per sample that the IPDF chooses among (row geometric_ipdf)
 CLEAN_MM = 5.0
 
@@ -114,6 +114,8 @@ class Ladder:
             return self.retrieval(object_id)
         if row == "retrieval_ranked":
             return self.retrieval_ranked(object_id)
+        if row == "retrieval_evaluator":
+            return self.retrieval_ranked(object_id, by="evaluator")
         if row == "geometric":
             return model.sample(self.cloud(object_id), n, generator=g, rotation=self.geometric_rotations(object_id, g))
         if row == "geometric_ipdf":
@@ -164,6 +166,13 @@ class Ladder:
         pick = torch.multinomial(torch.softmax(logits.double(), dim=-1), 1, generator=generator)[:, 0]
         return proposals.view(self.n, PROPOSALS, 3, 3)[torch.arange(self.n), pick]
 
+    def evaluator(self):
+        if not hasattr(self, "_evaluator"):
+            from equigrasp.pretrained import load_evaluator, shipped_evaluator
+
+            self._evaluator = load_evaluator(shipped_evaluator(self.model.config.hand))
+        return self._evaluator
+
     def frame(self, object_id: str) -> tuple:
         if object_id not in self._frames:
             self._frames[object_id] = principal_frame(self.clouds.full(object_id)[0].double().numpy())
@@ -184,9 +193,11 @@ class Ladder:
         nearest = self.nearest_train(object_id, 1)[0]
         return self.moved(cycled(self.passing(nearest), self.n), nearest, object_id)
 
-    def retrieval_ranked(self, object_id: str) -> Grasp:
+    def retrieval_ranked(self, object_id: str, by: str = "energy") -> Grasp:
         """The 3 nearest training objects, each under the 4 sign choices of the principal axes, up
-        to 64 passing grasps each; the n with the lowest synthesis energy against the cloud."""
+        to 64 passing grasps each; the n with the lowest synthesis energy against the cloud (``by``
+        "evaluator": the n the hand's shipped grasp evaluator rates likeliest to pass, the ranking
+        `sample` uses, so that retrieval is compared with the model on equal terms)."""
         from equigrasp.methods.refine import energy_scores
 
         pool = []
@@ -196,6 +207,9 @@ class Ladder:
             for flip in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
                 pool.append(self.moved(source, source_id, object_id, flip))
         pool = Grasp.cat(pool)
+        if by == "evaluator":
+            scores = self.evaluator().score(self.cloud(object_id), pool)
+            return pool[torch.argsort(scores, descending=True)[:self.n].tolist()]
         scores = energy_scores(pool, self.cloud(object_id), self.model.hand,
                                generator=self.generator(object_id, "retrieval_ranked"))
         return pool[torch.argsort(scores, descending=True)[:self.n].tolist()]
