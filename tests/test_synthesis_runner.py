@@ -411,6 +411,10 @@ def test_only_makes_the_named_split_first_and_may_use_another_config(tmp_path):
     assert [p["only"] for p in load_index(out)["info"]["parts"]] == [["train_1"], ["test"]]
     run_synthesis("shadow", OBJECTS, out, only=["test"], stream=io.StringIO(), **(kwargs | {"config": other}))
     assert [p["only"] for p in load_index(out)["info"]["parts"]] == [["train_1"], ["test"]]  # not twice
+    from equigrasp.data.card import dataset_card
+
+    card = dataset_card(out, "v2")
+    assert "Parts (`synth --only`" in card and "`--only train_1`: preset `?`" in card  # a Python call names no preset
 
 
 def test_the_labelling_judge_is_chosen_by_its_registry_name(tmp_path, capsys):

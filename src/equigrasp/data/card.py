@@ -85,6 +85,21 @@ def _subset_counts(root: Path) -> dict[str, tuple[int, int]] | None:
     return {name: (len(group_by_base(ids)), len(ids)) for name, ids in load_subsets(root).items()}
 
 
+def _parts(info: dict) -> list[str]:
+    """A paragraph on the parts of a folder built by ``synth --only`` runs (none: nothing)."""
+    parts = info.get("parts") or []
+    if not parts:
+        return []
+    said = "; ".join(f"`--only {','.join(p['only'])}`: {_how(p)}" for p in parts)
+    return [f"Parts (`synth --only`, `index.json` `info.parts`; each shard records its own config): {said}; "
+            f"the other objects: {_how(info)}.", ""]
+
+
+def _how(options: dict) -> str:
+    source = options.get("flywheel_from")
+    return f"preset `{options.get('preset') or '?'}`" + (f", flywheel from `{source}`" if source else "")
+
+
 def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = None,
                  wall_seconds: float | None = None, notes: str = "") -> str:
     """The Markdown card of the dataset at ``root``."""
@@ -97,7 +112,7 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
              f"(pass rate of raw candidates {100 * s['pass_rate']:.1f} %). {_kept_sentence(s)}", "",
              ("Rebuild (a rerun resumes: finished objects are skipped):" if len(commands) == 1 else
               "Rebuild with these commands, in this order (each resumes where the folder stands; finished "
-              "objects are skipped or topped up):"), "", "```", *commands, "```", "",
+              "objects are skipped or topped up):"), "", "```", *commands, "```", "", *_parts(info),
              f"Build time: {s['core_seconds'] / 3600:.2f} core-hours of synthesis + judging"
              + (f", {wall_seconds / 3600:.2f} h wall" if wall_seconds else "") + ".", "",
              f"Splits (object level, `splits.json`): train {s['split_counts']['train']}, "
