@@ -110,21 +110,29 @@ def load_splits(root: str | os.PathLike) -> dict[str, list[str]]:
     return {str(name): [str(i) for i in ids] for name, ids in doc["splits"].items()}
 
 
-def split_objects(root: str | os.PathLike, split: str) -> list[str]:
-    """Object ids of ``split``: a split of ``root/splits.json`` or a nested training subset of
-    ``root/subsets.json`` (``train_38``; :mod:`equigrasp.data.splits`). UnknownNameError lists both."""
-    splits = load_splits(root)
-    if split in splits:
-        return splits[split]
-    subsets = {}
+def named_splits(root: str | os.PathLike) -> dict[str, list[str]]:
+    """Every named group of object ids of the folder: the splits of ``root/splits.json``, then
+    the nested training subsets of ``root/subsets.json`` where it has one (``train_38``;
+    :mod:`equigrasp.data.splits`)."""
+    groups = dict(load_splits(root))
     if (Path(root) / "subsets.json").is_file():
         from equigrasp.data.splits import load_subsets
 
-        subsets = load_subsets(root)
-        if split in subsets:
-            return subsets[split]
-    raise UnknownNameError(f"unknown split {split!r} in {Path(root) / 'splits.json'}; it holds: "
-                           f"{', '.join([*splits, *subsets])} (or pass split=None for every object)")
+        groups |= load_subsets(root)
+    return groups
+
+
+def split_objects(root: str | os.PathLike, split: str) -> list[str]:
+    """Object ids of ``split``, a split or a nested training subset (:func:`named_splits`);
+    UnknownNameError lists both."""
+    splits = load_splits(root)
+    if split in splits:  # subsets.json is read only for a name that is not a split
+        return splits[split]
+    groups = named_splits(root)
+    if split not in groups:
+        raise UnknownNameError(f"unknown split {split!r} in {Path(root) / 'splits.json'}; it holds: "
+                               f"{', '.join(groups)} (or pass split=None for every object)")
+    return groups[split]
 
 
 # ------------------------------------------------------------------------------------- clouds

@@ -160,13 +160,14 @@ _BUILD_KEYS = ("hand", "seed", "judge", "synthesis", "splits_from")
 # Compared also with an index written before the key existed (and ``judge_name``, whose default is the hand's).
 _BUILD_DEFAULTS = {"also_judge": [], "flywheel_from": None}
 _LIMIT_KEYS = ("target_passed", "max_rounds")
-_SHRINK_KEYS = ("keep_failed",)
-_PART_KEYS = ("synthesis", "flywheel_from")  # may differ between runs that name their objects (``only``)  # may only shrink: what a thinned shard dropped cannot come back
+_SHRINK_KEYS = ("keep_failed",)  # may only shrink: what a thinned shard dropped cannot come back
+_PART_KEYS = ("synthesis", "flywheel_from")  # may differ between runs that name their objects (``only``)
 
 
 def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.PathLike, *,
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
-                  judge_name: str | None = None, target_passed: int | None = None, max_rounds: int = 1, keep_failed: int | None = None,
+                  judge_name: str | None = None, target_passed: int | None = None, max_rounds: int = 1,
+                  keep_failed: int | None = None,
                   scales: Sequence[float] = (), also_judge: Sequence[str] = (),
                   splits_from: str | os.PathLike | None = None, flywheel_from: str | os.PathLike | None = None,
                   device: str = "cpu", only: Sequence[str] = (), workers: int | None = None,
@@ -246,8 +247,10 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     stream = sys.stderr if stream is None else stream
     with _folder_lock(out):
         done = finished_objects(out)
-        _check_resume(out, meta, done, parted=bool(only))
-        meta = _with_history(out, meta, done)
+        # the folder's index info, read once (None: a new folder)
+        old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else None
+        _check_resume(out, meta, old, parted=bool(only))
+        meta = _with_history(meta, old or {})
         for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
             stale.unlink(missing_ok=True)
         grouping = earlier if earlier is not None else ({} if scales else None)  # None: v1's make_splits
@@ -257,7 +260,7 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         run_options = {k: meta[k] for k in _PART_KEYS}  # this run's, also where the folder records others
         if only:
             ids = _selected(out, ids, only)
-            meta = _with_part(out, meta, only, done)
+            meta = _with_part(meta, only, old or {})
         short = [] if hand_name == "panda" else [i for i in ids if i in done and
                                                  _below_limits(done[i], target_passed, max_rounds)]
         if only and short:
@@ -320,12 +323,12 @@ def _earlier_splits(root: str | os.PathLike) -> dict[str, list[str]]:
     return load_splits(root)
 
 
-def _check_resume(out: Path, meta: dict, done: dict, *, parted: bool = False) -> None:
-    """Refuse a run whose build options differ from the folder's (``parted``, a run with ``only``:
-    the synthesis config and flywheel source may differ; :func:`_check_top_ups` checks those)."""
-    if not done or not (out / "index.json").exists():
+def _check_resume(out: Path, meta: dict, old: dict | None, *, parted: bool = False) -> None:
+    """Refuse a run whose build options differ from those in the folder's index info ``old``
+    (None: a new folder; ``parted``, a run with ``only``: the synthesis config and flywheel
+    source may differ, :func:`_check_top_ups` checks those)."""
+    if old is None:
         return
-    old = load_index(out).get("info", {})
     free = _PART_KEYS if parted else ()
     defaults = _BUILD_DEFAULTS | {"judge_name": label_judges(old.get("hand", meta["hand"]))[0]}
     changed = [k for k in _BUILD_KEYS if k in old and k not in free and old[k] != meta[k]]
@@ -340,12 +343,9 @@ def _check_resume(out: Path, meta: dict, done: dict, *, parted: bool = False) ->
 
 def _selected(out: Path, ids: list[str], only: Sequence[str]) -> list[str]:
     """The ``ids`` in the named splits or subsets of ``out`` (in the order given)."""
-    from equigrasp.data import splits as grouped
-    from equigrasp.data.dataset import load_splits
+    from equigrasp.data.dataset import named_splits
 
-    groups = dict(load_splits(out))
-    if (out / "subsets.json").is_file():
-        groups |= grouped.load_subsets(out)
+    groups = named_splits(out)
     unknown = [name for name in only if name not in groups]
     if unknown:
         raise InvalidInputError(f"--only {','.join(unknown)}: {out} has no such split or subset; "
@@ -354,12 +354,11 @@ def _selected(out: Path, ids: list[str], only: Sequence[str]) -> list[str]:
     return [i for i in ids if i in chosen]
 
 
-def _with_part(out: Path, meta: dict, only: Sequence[str], done: dict) -> dict:
+def _with_part(meta: dict, only: Sequence[str], old: dict) -> dict:
     """``meta`` with this run's part in ``parts`` (what ``only`` selected, the options that make
     it, the command; a rerun of the same part with the same options is not recorded twice, one
     with other options is added, so the record says how every shard was made); the folder's own
-    options stay those of its first run."""
-    old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else {}
+    options stay those of its first run (``old``: the folder's index info, {} for a new folder)."""
     part = {"only": list(only), "command": meta.get("command"), "preset": meta.get("preset")}
     part |= {k: meta[k] for k in _PART_KEYS}
     same = {k: part[k] for k in ("only", "preset", *_PART_KEYS)}
@@ -379,10 +378,10 @@ def _check_top_ups(done: dict[str, Path], short: list[str], options: dict) -> No
                                     f"(index.json 'parts'), or leave --target-passed/--max-rounds as they were")
 
 
-def _with_history(out: Path, meta: dict, done: dict) -> dict:
+def _with_history(meta: dict, old: dict) -> dict:
     """``meta`` with ``objects`` (every object of the folder) and ``commands`` (the commands that
-    built it, in order: a folder built by a run on some objects, then another, records both)."""
-    old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else {}
+    built it, in order: a folder built by a run on some objects, then another, records both);
+    ``old``: the folder's index info ({} for a new folder)."""
     history = list(old.get("commands") or ([old["command"]] if old.get("command") else []))
     command = meta.get("command") or (  # a call from Python: what it did, so the recipe has no gap
         f"run_synthesis({meta['hand']!r}, {','.join(meta['objects'])!r}, seed={meta['seed']}, judge={meta['judge']!r}, "
