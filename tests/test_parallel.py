@@ -4,6 +4,11 @@ one torch thread per item, dead workers and bad settings."""
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -86,3 +91,45 @@ def test_bad_settings_are_refused():
                           ({"chunk": 0}, "chunk must be an integer >= 1")]:
         with pytest.raises(InvalidInputError, match=match):
             parallel_map(_add, [1], setup=_offset, setup_args=(0,), **kwargs)
+
+
+SLEEPER = '''
+import os, sys, time
+from pathlib import Path
+from equigrasp.parallel import parallel_map
+
+def sleep_here(folder, item):
+    Path(folder, f"{os.getpid()}.pid").write_text("")
+    time.sleep(120)
+
+if __name__ == "__main__":
+    parallel_map(sleep_here, [0, 1], setup_args=sys.argv[1], workers=2, chunk=1, start_method="spawn")
+'''
+
+
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGKILL"])
+def test_workers_exit_when_the_process_that_started_them_is_killed(tmp_path, signal_name):
+    script = tmp_path / "sleeper.py"
+    script.write_text(SLEEPER)
+    folder = tmp_path / "pids"
+    folder.mkdir()
+    parent = subprocess.Popen([sys.executable, str(script), str(folder)])
+    deadline = time.monotonic() + 60
+    while len(list(folder.glob("*.pid"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    workers = [int(p.stem) for p in folder.glob("*.pid")]
+    assert len(workers) == 2, "the workers did not start"
+    parent.send_signal(getattr(signal, signal_name))
+    parent.wait(timeout=30)
+
+    def alive(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return not Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"
+
+    deadline = time.monotonic() + 10
+    while any(alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(alive(pid) for pid in workers), "workers kept running after their parent died"

@@ -22,7 +22,9 @@ Backends:
   torch); with ``start_method="spawn"`` (synthesis uses it; the default off Linux) they start
   afresh, with ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` of 1 unless
   set, and ``setup_args`` are pickled to each once. A worker that dies (killed, out of memory)
-  fails the items it had and those still queued (``BrokenProcessPool``).
+  fails the items it had and those still queued (``BrokenProcessPool``). A worker whose parent
+  dies (killed, even by SIGKILL) exits within :data:`ORPHAN_POLL` seconds instead of working on
+  for nobody (and writing files outside its run's lock).
 * ``"ray"``: Ray tasks of one CPU (``pip install 'equigrasp[distributed]'``); ``setup_args`` go to
   the object store once, items go in chunks. ``address=None`` starts or joins a local Ray
   instance, ``address="ray://host:10001"`` (or ``"auto"``) a cluster.
@@ -36,6 +38,8 @@ import contextlib
 import multiprocessing
 import os
 import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -47,6 +51,7 @@ from equigrasp.errors import InvalidInputError, MissingExtraError, require_int
 BACKENDS = ("serial", "process", "ray")
 RAY_CHUNK = 8  # items per Ray task by default (amortises the task overhead, ~1 ms each)
 _ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+ORPHAN_POLL = 1.0  # s: how often a pool worker checks that the process that started it is alive
 
 
 @dataclass(frozen=True)
@@ -220,8 +225,16 @@ _WORKER_STATE: Any = None  # one state per worker process, set by _init_worker
 
 def _init_worker(setup, setup_args: tuple) -> None:
     global _WORKER_STATE
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     _set_torch_threads(1)
     _WORKER_STATE = _state(setup, setup_args)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this worker once its parent is gone (it is then re-parented: ``getppid`` changes)."""
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_POLL)
+    os._exit(1)
 
 
 def _run_part(fn, items: list) -> list:
