@@ -108,3 +108,28 @@ def test_export_refuses_other_hands(tmp_path):
     g = _grasps(hand, (0.0, 0.0))
     with pytest.raises(InvalidInputError, match="shadow"):
         export_dexgraspbench(Grasp("allegro", g.rotation, g.translation, g.joints, g.joint_names), OBJECT, tmp_path)
+
+
+def test_import_inverts_export_with_the_wrist_folded(tmp_path):
+    from equigrasp.sim.export import dexgraspbench_to_shadow, read_object_folder, shadow_to_dexgraspbench
+
+    hand = get_hand("shadow")
+    grasps = _grasps(hand, (-0.3, 0.25))
+    vectors = shadow_to_dexgraspbench(hand, grasps.rotation, grasps.translation, grasps.joints)
+    rotation, translation, joints = dexgraspbench_to_shadow(hand, vectors)
+    assert torch.all(joints[:, :2] == 0)  # the wrist comes back folded into the root pose
+    again = shadow_to_dexgraspbench(hand, rotation.double(), translation.double(), joints.double())
+    assert np.allclose(again[:, :3], vectors[:, :3], atol=1e-6)
+    assert np.allclose(np.abs(np.sum(again[:, 3:7] * vectors[:, 3:7], axis=1)), 1.0, atol=1e-6)
+    assert np.allclose(again[:, 7:], vectors[:, 7:], atol=1e-6)
+    # every finger link ends where it was: only the forearm and wrist move
+    before = hand.forward_kinematics(grasps.rotation, grasps.translation, grasps.joints)
+    after = hand.forward_kinematics(rotation.double(), translation.double(), joints.double())
+    fingers = [hand.link_index(n) for n in hand.link_names if n not in ("robot0:hand mount", "robot0:forearm",
+                                                                       "robot0:wrist")]
+    assert torch.allclose(before[:, fingers, :3, 3], after[:, fingers, :3, 3], atol=1e-6)
+    # an exported object folder reads back as the same convex pieces, scaled
+    folder = export_dexgraspbench(grasps, OBJECT, tmp_path).object_dir
+    obj = read_object_folder(folder, 2.0, name="dexgraspbench/box")
+    assert obj.name == "dexgraspbench/box" and len(obj.convex_parts()) == 1
+    assert np.allclose(obj.extents, 2 * 0.06, atol=1e-6)

@@ -24,6 +24,11 @@ along palm z):
 Pregrasp and squeeze come from the grasp file when it has them, else from the preset's rule
 (0.9 and 1.1 relative to the open pose, which for Shadow is DexGraspBench's own baseline
 ``0.9 q`` / ``1.1 q``).
+
+The way back, for judging DexGraspBench's own grasps with equigrasp's judge
+(``bench/dexgraspbench_agreement.py``): :func:`dexgraspbench_to_shadow` (wrist joints at zero, the
+root pose carries the wrist) and :func:`read_object_folder` (a MeshProcess folder as an
+ObjectModel whose convex parts are the folder's pieces).
 """
 
 from __future__ import annotations
@@ -147,6 +152,56 @@ def shadow_to_dexgraspbench(hand, rotation: torch.Tensor, translation: torch.Ten
     signs = np.array([-1.0 if n in _FLIPPED else 1.0 for n in _JOINTS])
     out[:, 7:] = joints.numpy()[:, index] * signs
     return out
+
+
+def dexgraspbench_to_shadow(hand, vectors: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The inverse of :func:`shadow_to_dexgraspbench`, with the wrist joints at zero.
+
+    Args:
+        vectors: (B, 29) DexGraspBench ``*_qpos`` vectors (object frame: ``obj_pose`` identity).
+
+    Returns:
+        rotation (B, 3, 3) and translation (B, 3) of T_object_root (root ``robot0:hand mount``),
+        joints (B, 24) in equigrasp's Shadow order (float32, as grasps are stored).
+    """
+    vectors = np.asarray(vectors, np.float64).reshape(-1, 29)
+    zero = torch.zeros(1, hand.dof, dtype=torch.float64)
+    T_mount_palm = hand.forward_kinematics(torch.eye(3, dtype=torch.float64)[None], torch.zeros(1, 3, dtype=torch.float64),
+                                           zero)[0, hand.link_index(PALM_LINK)].numpy()
+    T_palm_mount = np.linalg.inv(T_mount_palm)
+    T = np.tile(np.eye(4), (len(vectors), 1, 1))
+    for b, v in enumerate(vectors):
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, v[3:7] / np.linalg.norm(v[3:7]))
+        T[b, :3, :3] = R.reshape(3, 3)
+        T[b, :3, 3] = v[:3] - PALM_TO_ROOT_Z * T[b, :3, 2]  # back from DexGraspBench's root to the palm
+    T = T @ T_palm_mount
+    joints = np.zeros((len(vectors), hand.dof))
+    index = [hand.joint_names.index(n) for n in _JOINTS]
+    signs = np.array([-1.0 if n in _FLIPPED else 1.0 for n in _JOINTS])
+    joints[:, index] = vectors[:, 7:] * signs
+    return (torch.from_numpy(T[:, :3, :3]).float(), torch.from_numpy(T[:, :3, 3]).float(),
+            torch.from_numpy(joints).float())
+
+
+def read_object_folder(folder, scale: float = 1.0, *, name: str | None = None):
+    """An ObjectModel from a MeshProcess folder (``mesh/simplified.obj`` and the convex pieces
+    ``urdf/meshes/*.obj``), scaled by ``scale`` as DexGraspBench scales it (``obj_scale``)."""
+    import trimesh
+
+    from equigrasp.objects import ObjectModel
+
+    folder = Path(folder)
+
+    def load(path: Path) -> trimesh.Trimesh:
+        mesh = trimesh.load(path, force="mesh", process=False)
+        return trimesh.Trimesh(vertices=np.asarray(mesh.vertices) * scale, faces=mesh.faces, process=False)
+
+    pieces = [load(p) for p in sorted((folder / "urdf" / "meshes").glob("*.obj"))]
+    if not pieces:
+        raise InvalidInputError(f"{folder} has no convex pieces under urdf/meshes/")
+    mesh = load(folder / "mesh" / "simplified.obj")
+    return ObjectModel(name or f"dexgraspbench/{folder.name}", mesh, shipped_parts=pieces)
 
 
 def write_object_folder(obj, folder: Path) -> Path:
