@@ -117,11 +117,13 @@ def bundled_set(dgb_root: Path, rows: dict, keys: list[str]):
             for name, (keys, obj, grasps) in groups.items()]
 
 
-def run_dexgraspbench(python: str, dgb_root: Path, work: Path) -> dict:
-    """Run DexGraspBench's eval on ``work/agree_shadow/graspdata``; its results by grasp key."""
+def run_dexgraspbench(python: str, dgb_root: Path, work: Path, *, reuse: bool = False) -> dict:
+    """Run DexGraspBench's eval on ``work/agree_shadow/graspdata`` (``reuse``: read the results an
+    earlier run left there instead); its results by grasp key."""
     command = [python, "src/main.py", "task=eval", "exp_name=agree", "hand=shadow", f"save_root={work}",
                "n_worker=1", "skip=False", "task.analytic_fc_metrics=null"]
-    subprocess.run(command, cwd=dgb_root, check=True)
+    if not reuse:
+        subprocess.run(command, cwd=dgb_root, check=True)
     out = subprocess.run([python, "-c", _READ_RESULTS, str(work / "agree_shadow" / "evaluation")],
                          cwd=dgb_root, check=True, capture_output=True, text=True)
     return json.loads(out.stdout)
@@ -160,6 +162,8 @@ def main() -> int:
     parser.add_argument("--bundled", type=int, default=0, help="how many of DexGraspBench's own examples")
     parser.add_argument("--presets", default="dexgraspbench,default")
     parser.add_argument("--work", default=None, help="scratch folder (default: a fresh one under runs/)")
+    parser.add_argument("--reuse", action="store_true",
+                        help="take DexGraspBench's verdicts from an earlier run in --work (same set arguments)")
     parser.add_argument("--out", default=str(REPO / "runs" / "dgb-agreement.json"))
     args = parser.parse_args()
     if not args.dgb_python or not args.dgb_root:
@@ -171,12 +175,15 @@ def main() -> int:
     torch.set_num_threads(1)
     dgb_root = Path(args.dgb_root).resolve()
     work = Path(args.work or REPO / "runs" / f"dgb-agreement-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
-    shutil.rmtree(work / "agree_shadow", ignore_errors=True)
     export_root = work / "agree_shadow"
+    if not args.reuse:
+        shutil.rmtree(export_root, ignore_errors=True)
     items = dataset_set(Path(args.data), args.split, args.passing, args.failing, export_root)
-    bundled_keys = link_bundled(dgb_root, args.bundled, export_root) if args.bundled else []
+    bundled_keys = (link_bundled(dgb_root, args.bundled, export_root) if args.bundled and not args.reuse
+                    else sorted(str(p.relative_to(export_root / "graspdata"))[:-4]
+                                for p in (export_root / "graspdata" / "bundled").rglob("*.npy")))
     t0 = time.time()
-    dgb = run_dexgraspbench(args.dgb_python, dgb_root, work)
+    dgb = run_dexgraspbench(args.dgb_python, dgb_root, work, reuse=args.reuse)
     print(f"DexGraspBench: {len(dgb)} grasps in {time.time() - t0:.0f} s")
     items += bundled_set(dgb_root, dgb, bundled_keys)
 

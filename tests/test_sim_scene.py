@@ -67,6 +67,31 @@ def test_scene_applies_the_config(shadow):
     assert np.all(model.actuator_forcerange[scene.hand.actuators] == [-3.0, 3.0])
 
 
+def test_dexgraspbench_hand_and_contact_settings(shadow):
+    """DexGraspBench's facts (its hand file and MjHO): object geoms keep MuJoCo's solref / solimp
+    (hand-object contacts average them with the hand's), kv 0, no ctrlrange, the Menagerie joint
+    dynamics, no forearm or wrist to collide with. The default preset keeps equigrasp's own."""
+    bench, default = build_scene(shadow, BOX, "dexgraspbench"), build_scene(shadow, BOX, "default")
+    o, h = bench.object_geoms[0], bench.hand_geoms[0]
+    assert bench.model.geom_solref[o].tolist() == pytest.approx([0.02, 1.0])  # MuJoCo's default
+    assert bench.model.geom_solimp[o][:3].tolist() == pytest.approx([0.9, 0.95, 0.001])
+    assert bench.model.geom_solref[h].tolist() == pytest.approx([0.005, 1.0])
+    assert default.model.geom_solref[default.object_geoms[0]].tolist() == pytest.approx([0.005, 1.0])
+    acts = bench.hand.actuators
+    assert np.all(bench.model.actuator_biasprm[acts, 2] == 0) and not np.any(bench.model.actuator_ctrllimited[acts])
+    assert np.all(default.model.actuator_biasprm[default.hand.actuators, 2] == pytest.approx(-0.1))
+    assert np.all(default.model.actuator_ctrllimited[default.hand.actuators])
+    dofs = bench.hand.joint_dof
+    assert np.allclose(bench.model.dof_damping[dofs], 0.05) and np.allclose(bench.model.dof_armature[dofs], 2e-4)
+    assert np.allclose(bench.model.dof_frictionloss[dofs], 0.01)
+    arm = {"robot0:hand mount", "robot0:forearm", "robot0:wrist"}
+    owners = {s.model.body(int(s.model.geom_bodyid[g])).name for s in (bench, default) for g in s.hand_geoms}
+    assert arm & {bench.model.body(int(bench.model.geom_bodyid[g])).name for g in bench.hand_geoms} == set()
+    assert arm - owners != arm  # the default scene still collides with the forearm / wrist
+    assert (bench.config.tracked_point, default.config.tracked_point) == ("origin", "com")
+    assert bench.config.reject_self_penetration and not default.config.reject_self_penetration
+
+
 def test_object_mass_from_density(shadow):
     scene = build_scene(shadow, BOX, "default")
     assert scene.object_mass == pytest.approx(scene.config.object_density * 0.06 ** 3, rel=1e-6)

@@ -17,6 +17,7 @@ from equigrasp.errors import InvalidInputError, UnknownNameError, require_int
 INTEGRATORS = ("euler", "implicit", "implicitfast", "rk4")
 CONES = ("pyramidal", "elliptic")
 PENETRATION_POSES = ("grasp", "pregrasp")
+TRACKED_POINTS = ("com", "origin")
 
 # The six push directions, unit vectors in the OBJECT frame, in the order results are reported.
 DIRECTIONS: tuple[tuple[str, tuple[float, float, float]], ...] = (
@@ -41,6 +42,9 @@ class ShakeConfig:
         friction: (sliding, torsional, rolling) coefficients.
         condim: contact dimensionality, 3 (sliding only), 4 (+ torsion) or 6 (+ rolling).
         solref, solimp: MuJoCo contact softness; None keeps the model file's values.
+        contact_on_object: write solref / solimp on the object's geoms too; False leaves them at
+            MuJoCo's defaults, so hand-object contacts take the average of the two (DexGraspBench
+            sets them on the hand's geoms only).
 
     Object:
         object_mass: total mass (kg); None derives it from ``object_density``.
@@ -49,6 +53,13 @@ class ShakeConfig:
     Hand actuators (None keeps the hand's own value from its HandSpec):
         actuator_kp, actuator_kv: position gain and damping of every joint actuator.
         actuator_force_limit: symmetric force / torque limit of every actuator.
+        clamp_targets: clamp actuator targets to the joint range (ctrlrange); False lets a
+            squeeze target past a limit pull as it is (DexGraspBench's hand has no ctrlrange).
+        joint_damping, joint_armature, joint_frictionloss: replace these on every hand joint;
+            None keeps the hand's own.
+        arm_collisions: the links between the root and the palm (Shadow's forearm and wrist)
+            collide; False takes their geoms out of collision (DexGraspBench's Shadow has
+            neither link).
 
     Protocol:
         pregrasp_scale, squeeze_scale: the default pregrasp and squeeze targets, used when a
@@ -63,11 +74,15 @@ class ShakeConfig:
         push_time: seconds the force is applied per direction.
         check_interval: seconds between checks of the object's pose during a push; a
             direction fails at the first check where a threshold is crossed.
-        translation_threshold: a direction fails once the object's centre of mass has moved this
-            far (m) from where it started (before closing).
+        translation_threshold: a direction fails once the tracked point (``tracked_point``) has
+            moved this far (m) from where it started (before closing).
         rotation_threshold: ... or once it has turned this much (rad, geodesic angle).
+        tracked_point: ``"com"`` (the object's centre of mass) or ``"origin"`` (its frame origin,
+            what DexGraspBench compares: the free joint's position).
         max_penetration: a grasp whose hand-object penetration exceeds this (m) fails without
             being simulated.
+        reject_self_penetration: ... and so does one whose hand-hand penetration (self-collision
+            contacts) exceeds it at the same pose (DexGraspBench checks both).
         penetration_pose: where that penetration is measured: ``"grasp"`` or ``"pregrasp"``.
         contact_distance: hand links within this distance (m) of the object at the grasp pose are
             counted as touching (reported, not judged).
@@ -83,11 +98,17 @@ class ShakeConfig:
     condim: int = 4
     solref: tuple[float, float] | None = (0.005, 1.0)
     solimp: tuple[float, float, float] | None = (0.5, 0.99, 0.0001)
+    contact_on_object: bool = True
     object_mass: float | None = None
     object_density: float = 400.0
     actuator_kp: float | None = None
     actuator_kv: float | None = None
     actuator_force_limit: float | None = None
+    clamp_targets: bool = True
+    joint_damping: float | None = None
+    joint_armature: float | None = None
+    joint_frictionloss: float | None = None
+    arm_collisions: bool = True
     pregrasp_scale: float = 0.9
     squeeze_scale: float = 1.1
     close_time: float = 0.4
@@ -99,7 +120,9 @@ class ShakeConfig:
     check_interval: float = 0.1
     translation_threshold: float = 0.02
     rotation_threshold: float = math.radians(15.0)
+    tracked_point: str = "com"
     max_penetration: float = 0.01
+    reject_self_penetration: bool = False
     penetration_pose: str = "grasp"
     contact_distance: float = 0.002
 
@@ -107,16 +130,21 @@ class ShakeConfig:
         _choice("integrator", self.integrator, INTEGRATORS)
         _choice("cone", self.cone, CONES)
         _choice("penetration_pose", self.penetration_pose, PENETRATION_POSES)
+        _choice("tracked_point", self.tracked_point, TRACKED_POINTS)
         for field in ("timestep", "push_time", "check_interval", "translation_threshold",
                       "rotation_threshold", "object_density", "push_acceleration", "impratio"):
             _positive(field, getattr(self, field))
         for field in ("close_time", "squeeze_time", "max_penetration", "contact_distance"):
             if not getattr(self, field) >= 0:
                 raise InvalidInputError(f"ShakeConfig.{field}={getattr(self, field)!r} must be >= 0")
-        for field in ("object_mass", "actuator_kp", "actuator_kv", "actuator_force_limit"):
+        for field in ("object_mass", "actuator_kp", "actuator_force_limit"):
             value = getattr(self, field)
             if value is not None and not value > 0:
                 raise InvalidInputError(f"ShakeConfig.{field}={value!r} must be > 0 or None")
+        for field in ("actuator_kv", "joint_damping", "joint_armature", "joint_frictionloss"):
+            value = getattr(self, field)
+            if value is not None and not value >= 0:
+                raise InvalidInputError(f"ShakeConfig.{field}={value!r} must be >= 0 or None")
         if self.condim not in (3, 4, 6):
             raise InvalidInputError(f"ShakeConfig.condim={self.condim!r}; use 3, 4 or 6")
         if len(self.friction) != 3 or min(self.friction) < 0:
@@ -178,12 +206,15 @@ PRESETS: dict[str, ShakeConfig] = {
         name="dexgraspbench",
         timestep=0.004, integrator="implicitfast", cone="elliptic", impratio=10.0,
         noslip_iterations=2, friction=(0.6, 0.02, 0.0001), condim=4,
-        solref=(0.005, 1.0), solimp=(0.5, 0.99, 0.0001),
-        object_mass=0.1, actuator_kp=None, actuator_kv=None, actuator_force_limit=3.0,
+        solref=(0.005, 1.0), solimp=(0.5, 0.99, 0.0001), contact_on_object=False,
+        object_mass=0.1, actuator_kp=None, actuator_kv=0.0, actuator_force_limit=3.0,
+        clamp_targets=False, joint_damping=0.05, joint_armature=0.0002, joint_frictionloss=0.01,
+        arm_collisions=False,
         pregrasp_scale=0.9, squeeze_scale=1.1, close_time=0.4, squeeze_time=0.4, ramp_stages=10,
         hold_object=False, push_acceleration=10.0, push_time=2.0, check_interval=0.2,
-        translation_threshold=0.05, rotation_threshold=math.radians(15.0),
-        max_penetration=0.01, penetration_pose="pregrasp", contact_distance=0.002,
+        translation_threshold=0.05, rotation_threshold=math.radians(15.0), tracked_point="origin",
+        max_penetration=0.01, reject_self_penetration=True, penetration_pose="pregrasp",
+        contact_distance=0.002,
     ),
 }
 

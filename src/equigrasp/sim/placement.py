@@ -53,8 +53,10 @@ def place(scene: Scene, data: mujoco.MjData, T_world_object: np.ndarray, T_world
 
 
 def object_pose(scene: Scene, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-    """(3,) centre of mass and (3, 3) rotation of the object in the world (after a forward pass)."""
-    return data.xipos[scene.object_body].copy(), data.xmat[scene.object_body].reshape(3, 3).copy()
+    """(3,) tracked point (centre of mass, or frame origin per ``config.tracked_point``) and (3, 3)
+    rotation of the object in the world (after a forward pass)."""
+    point = data.xipos if scene.config.tracked_point == "com" else data.xpos
+    return point[scene.object_body].copy(), data.xmat[scene.object_body].reshape(3, 3).copy()
 
 
 def pose_change(start: tuple[np.ndarray, np.ndarray], now: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
@@ -65,6 +67,17 @@ def pose_change(start: tuple[np.ndarray, np.ndarray], now: tuple[np.ndarray, np.
     distance = float(np.linalg.norm(now[0] - start[0]))
     chord = np.linalg.norm(now[1] - start[1]) / (2.0 * np.sqrt(2.0))
     return distance, float(2.0 * np.arcsin(min(1.0, chord)))
+
+
+def self_penetration(scene: Scene, data: mujoco.MjData) -> float:
+    """Deepest hand-hand penetration (m, >= 0) among the contacts already in ``data``."""
+    hand_geoms = {int(g) for g in scene.hand_geoms}
+    depth = 0.0
+    for i in range(data.ncon):
+        contact = data.contact[i]
+        if int(contact.geom1) in hand_geoms and int(contact.geom2) in hand_geoms:
+            depth = max(depth, -float(contact.dist))
+    return depth
 
 
 def hand_object_contacts(scene: Scene, data: mujoco.MjData, margin: float) -> tuple[float, tuple[str, ...]]:

@@ -102,6 +102,7 @@ def build_scene(hand, obj, config: str | ShakeConfig = "default") -> Scene:
     spec = hand.mujoco_spec(kp=config.actuator_kp, kv=config.actuator_kv,
                             force_limit=config.actuator_force_limit)
     _set_options(spec, config)
+    _set_hand_dynamics(spec, hand, config)
     body = add_object_body(spec, OBJECT_BODY)
     for i, part in enumerate(parts):
         mesh = spec.add_mesh(name=f"object_part{i}")
@@ -110,10 +111,13 @@ def build_scene(hand, obj, config: str | ShakeConfig = "default") -> Scene:
         body.add_geom(name=f"object_part{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
                       density=density, contype=_ALL_GROUPS, conaffinity=_ALL_GROUPS)
     hand_bodies = set(_hand_bodies(spec, hand.root_body))
+    arm = set() if config.arm_collisions else set(arm_links(hand))
     for geom in spec.geoms:
         on_object = geom.parent.name == OBJECT_BODY
-        if on_object or (geom.parent.name in hand_bodies and (geom.contype or geom.conaffinity)):
-            _set_contact(geom, config)
+        if geom.parent.name in arm:
+            geom.contype = geom.conaffinity = 0
+        elif on_object or (geom.parent.name in hand_bodies and (geom.contype or geom.conaffinity)):
+            _set_contact(geom, config, on_object)
     rule = closing_rule(hand)
     if rule.arm_joints.size:
         _weld(spec, PALM_MOCAP, hand.spec.palm_link, PALM_WELD)
@@ -174,9 +178,38 @@ def _set_options(spec: mujoco.MjSpec, config: ShakeConfig) -> None:
     option.noslip_iterations = config.noslip_iterations
 
 
-def _set_contact(geom: mujoco.MjsGeom, config: ShakeConfig) -> None:
+def _set_hand_dynamics(spec: mujoco.MjSpec, hand, config: ShakeConfig) -> None:
+    """The config's joint damping / armature / friction loss and target clamping on the hand."""
+    for name in hand.joint_names:
+        joint = spec.joint(name)
+        if config.joint_damping is not None:
+            joint.damping = np.array([config.joint_damping, 0.0, 0.0])
+        if config.joint_armature is not None:
+            joint.armature = config.joint_armature
+        if config.joint_frictionloss is not None:
+            joint.frictionloss = config.joint_frictionloss
+    if not config.clamp_targets:
+        for actuator in spec.actuators:
+            actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+
+
+def arm_links(hand) -> list[str]:
+    """Names of the links from the root body down to the palm, the palm excluded (Shadow: the
+    mount, forearm and wrist); none for hands whose root is the palm."""
+    model = hand.mj_model
+    root, body = model.body(hand.root_body).id, model.body(hand.spec.palm_link).id
+    names = []
+    while body != root and body > 0:
+        body = int(model.body_parentid[body])
+        names.append(model.body(body).name)
+    return names
+
+
+def _set_contact(geom: mujoco.MjsGeom, config: ShakeConfig, on_object: bool) -> None:
     geom.friction = list(config.friction)
     geom.condim = config.condim
+    if on_object and not config.contact_on_object:
+        return
     if config.solref is not None:
         geom.solref = list(config.solref)
     if config.solimp is not None:

@@ -4,7 +4,8 @@ Protocol (numbers from the scene's :class:`~equigrasp.sim.config.ShakeConfig`; t
 each are in ``docs/evaluation.md``):
 
 1. Penetration: put the hand at the grasp (or pregrasp, per ``penetration_pose``) and read
-   MuJoCo's hand-object contacts; deeper than ``max_penetration`` fails the grasp outright.
+   MuJoCo's hand-object contacts (and hand-hand ones, with ``reject_self_penetration``); deeper
+   than ``max_penetration`` fails the grasp outright.
 2. Closing, from a reset: object at rest at ``T_world_object``; hand root (and palm, for hands
    with a wrist) held by mocap welds at the grasp pose; fingers at the pregrasp. The joint
    targets move pregrasp -> grasp over ``close_time`` (the object pinned by a weld when
@@ -38,6 +39,7 @@ from equigrasp.sim.placement import (
     object_pose,
     place,
     pose_change,
+    self_penetration,
 )
 from equigrasp.sim.scene import Scene
 
@@ -165,6 +167,8 @@ class ShakeTest:
         if config.penetration_pose == "pregrasp":
             place(scene, data, T_world_object, T_world_root, pregrasp, joints)
             judged, _ = hand_object_contacts(scene, data, 0.0)
+        if config.reject_self_penetration:
+            judged = max(judged, self_penetration(scene, data))
         if judged > config.max_penetration:
             return _rejected(penetration, links)
 
