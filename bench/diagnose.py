@@ -299,8 +299,10 @@ def denoised(model, cloud: torch.Tensor, truth: Grasp, t: int, generator: torch.
     h0 = model.normalizer.normalize(pose)
     steps = torch.full((n,), int(t), dtype=torch.long)
     h_t = cfg.schedule.add_noise(h0, torch.randn(h0.shape, generator=generator), steps)
-    x0 = cfg.schedule.to_eps_x0(cfg.prediction, model.denoiser(h_t, steps, tokens, model.stage3_frame(R, n), shape,
-                                                                scale), h_t, steps)[1]
+    canon, normals = model.sample_clouds(points[:, sub], cloud[None, sub, 3:], features, R)
+    out = model.denoiser(h_t, steps, tokens, model.stage3_frame(R, n), shape, scale,
+                         model.local_context(h_t, R, canon, normals))
+    x0 = cfg.schedule.to_eps_x0(cfg.prediction, out, h_t, steps)[1]
     R, t_hat, q = model.split_pose(model.normalizer.unnormalize(x0), R)
     q = torch.minimum(torch.maximum(q, model.joint_limits[:, 0]), model.joint_limits[:, 1])
     return Grasp(cfg.hand, R, model.object_translation(R, t_hat, features.centroid), q, truth.joint_names)

@@ -22,6 +22,7 @@ from equigrasp.methods.geodexgrasp.train import (
     train_geodexgrasp,
 )
 from equigrasp.methods.training import TrainConfig, load_best, read_best, read_log
+from equigrasp.models.denoiser import with_context
 from equigrasp.models.pretrain import PretrainConfig
 
 ENCODER = {"vn": {"latent_dim": 8, "out_dim": 16, "num_layers": 1, "num_heads": 2, "knn": 8}, "min_points": 16}
@@ -150,16 +151,60 @@ def test_save_load_reproduces_samples_exactly(data, tmp_path):
     assert json.loads((tmp_path / "m" / "config.json").read_text())["config"]["num_points"] == 256
 
 
-@pytest.mark.parametrize("stage3", ["points", "vn"])
-def test_sampling_is_exactly_se3_equivariant_and_the_coupled_model_is_not(data, stage3):
+@pytest.mark.parametrize("stage3,local", [("points", False), ("vn", False), ("vn", True)])
+def test_sampling_is_exactly_se3_equivariant_and_the_coupled_model_is_not(data, stage3, local):
     cloud = cloud_of(data)
     config = EquivarianceConfig(transforms=3, translation_std=0.1)
-    result = measure_equivariance(fitted(data, **(VN_STAGE3 if stage3 == "vn" else {})), cloud, 8, config)
+    model = fitted(data, local_geometry=local, **(VN_STAGE3 if stage3 == "vn" else {}))
+    result = measure_equivariance(model, cloud, 8, config)
+    # local_geometry's nearest cloud points are found in float32 and can swap on near-ties
+    tolerance = 1e-3 if local else 1e-4
     assert result["rotation_deg"]["max"] < 0.05, result
-    assert result["translation_m"]["max"] < 1e-4, result
-    assert result["joint_rad"]["max"] < 1e-4, result
+    assert result["translation_m"]["max"] < tolerance, result
+    assert result["joint_rad"]["max"] < tolerance, result
     coupled = measure_equivariance(fitted(data, coupled=True), cloud, 8, config)
     assert coupled["rotation_deg"]["max"] > 1.0, coupled  # the tool sees the difference
+
+
+@pytest.mark.parametrize("stage3", ["points", "vn"])
+def test_local_geometry_shows_stage_3_the_nearest_cloud_point_of_each_hand_point(data, stage3):
+    model = fitted(data, local_geometry=True, **(VN_STAGE3 if stage3 == "vn" else {}))
+    hand_points = int(model.hand.contact_link_index.shape[0]) + model.config.hand_points
+    assert model.config.context_dim == 4 * hand_points == model.denoiser.config.context_dim
+    assert fitted(data).local_context(torch.zeros(2, model.config.pose_dim), None, torch.zeros(1, 5, 3), None) is None
+    batch = batch_of(data, "pose")
+    R = batch["grasp"].rotation[:2].float()
+    features = model.features(batch["points"][:2])
+    cloud, normals = model.canonical(batch["points"][:2], batch["normals"][:2], features, R)
+    h = model.normalizer.normalize(model.pose_vector(R, batch["grasp"].translation[:2].float(),
+                                                     batch["grasp"].joints[:2].float(), features.centroid))
+    local = model.local_context(h, R, cloud, normals).view(2, hand_points, 4)
+    pads, surface = model._hand_points(h, R)
+    hand = torch.cat([pads, surface], dim=1)
+    for b in range(2):  # brute force, one hand point at a time
+        for i in (0, 50, hand_points - 1):
+            gap = cloud[b] - hand[b, i]
+            j = int(gap.norm(dim=1).argmin())
+            outside = (hand[b, i] - cloud[b, j]) @ normals[b, j]  # > 0: outside the surface
+            want = torch.cat([gap[j], outside[None]]) / 0.02
+            torch.testing.assert_close(local[b, i], want.clamp(-3, 3), atol=1e-4, rtol=1e-4)
+    assert float(local.abs().max()) <= 3.0
+    # what it reads changes the prediction: a cloud point moved next to the hand moves the output
+    moved = cloud.clone()
+    moved[:, 0] = hand[:, 0] + 0.001
+    assert not torch.allclose(model.local_context(h, R, moved, normals), model.local_context(h, R, cloud, normals))
+    with pytest.raises(InvalidInputError, match="normals"):
+        model.local_context(h, R, cloud, None)
+    points_only = model.sample(cloud_of(data)[:, :3], 4)  # normals are estimated when not given
+    assert torch.isfinite(points_only.translation).all()
+    loss, logs = model.loss(batch)
+    assert torch.isfinite(loss) and logs["loss/noise"] > 0
+    with pytest.raises(InvalidInputError, match="derived"):
+        tiny(denoiser={"context_dim": 4})
+    with pytest.raises(InvalidInputError, match="context must be"):
+        with_context(h, None, 8)
+    with pytest.raises(InvalidInputError, match="takes no context"):
+        with_context(h, torch.zeros(2, 8), 0)
 
 
 def test_bad_inputs_are_clear_errors(data, tmp_path):

@@ -61,6 +61,7 @@ class DenoiserConfig:
     dropout: in attention and MLPs while training (draws from torch's global RNG, as nn.Dropout
     does; keep 0 for generator-reproducible training). pose_tokens: tokens h_t is split into.
     mlp_ratio: hidden size of the block MLPs / width. scale_mode: one of SCALE_MODES (module doc).
+    context_dim: size of an extra per-sample input read with ``h_t`` by the pose embedding (0: none).
     """
 
     pose_dim: int
@@ -74,6 +75,7 @@ class DenoiserConfig:
     pose_tokens: int = 2
     mlp_ratio: int = 2
     scale_mode: str = "embedding"
+    context_dim: int = 0
 
     def __post_init__(self) -> None:
         owner = "DenoiserConfig"
@@ -81,6 +83,7 @@ class DenoiserConfig:
             object.__setattr__(self, "encoder", PointEncoderConfig(**self.encoder))
         for name in ("pose_dim", "cond_dim", "width", "heads", "layers", "time_dim", "pose_tokens", "mlp_ratio"):
             require_int(getattr(self, name), f"{owner}.{name}")
+        require_int(self.context_dim, f"{owner}.context_dim", 0)
         if self.width % self.heads:
             raise InvalidInputError(f"{owner}.width ({self.width}) must be a multiple of heads ({self.heads})")
         if self.time_dim % 2:
@@ -108,6 +111,16 @@ def timestep_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -
     freqs = torch.exp(-math.log(max_period) * torch.arange(half, device=t.device, dtype=torch.float64) / half)
     args = t.to(torch.float64)[:, None] * freqs[None]
     return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
+
+
+def with_context(h_t: torch.Tensor, context: torch.Tensor | None, size: int) -> torch.Tensor:
+    """``h_t`` with its per-sample context appended (what the pose embedding reads)."""
+    if size == 0:
+        require(context is None, "this denoiser takes no context (its config has context_dim 0)")
+        return h_t
+    require(isinstance(context, torch.Tensor) and tuple(context.shape) == (h_t.shape[0], size),
+            f"context must be ({h_t.shape[0]}, {size}), got {tuple(getattr(context, 'shape', ())) or context!r}")
+    return torch.cat([h_t, context.to(h_t.dtype)], dim=-1)
 
 
 class _Block(nn.Module):
@@ -155,7 +168,7 @@ class PoseDenoiser(nn.Module):
             self.film = nn.Linear(C, 2 * D)  # eq. 34
             with torch.no_grad():
                 self.film.bias[D:] += 1.0  # gamma starts near 1
-            self.pose_embed = mlp([cfg.pose_dim, W, cfg.pose_tokens * W])
+            self.pose_embed = mlp([cfg.pose_dim + cfg.context_dim, W, cfg.pose_tokens * W])
             self.token_embed = nn.Parameter(0.02 * torch.randn(cfg.pose_tokens, W))
             self.time_embed = mlp([cfg.time_dim, W, W])
             self.blocks = nn.ModuleList(_Block(cfg) for _ in range(cfg.layers))
@@ -191,6 +204,7 @@ class PoseDenoiser(nn.Module):
         scale: torch.Tensor | None = None,
         *,
         tokens: torch.Tensor | None = None,
+        context: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Predicted noise ``(B, P)``.
 
@@ -198,6 +212,7 @@ class PoseDenoiser(nn.Module):
         (integer, or real for continuous-time solvers), >= 0. points: (Bc, N, 3|6) canonicalised
         cloud, or tokens: (Bc, M, D) from :meth:`encode_points` (give exactly one). shape: (Bc, C)
         Theta_i. scale: (Bc,) Theta_s > 0. Every conditioning batch Bc is B or 1 (broadcast).
+        context: (B, context_dim) when the config has one.
         """
         cfg = self.config
         P, C = cfg.pose_dim, cfg.cond_dim
@@ -232,7 +247,8 @@ class PoseDenoiser(nn.Module):
             tokens, _ = self.encode_points(cloud)
         condition = self.condition(tokens, shape, scale)  # (Bc, M, D)
         temb = self.time_embed(timestep_embedding(t, cfg.time_dim).to(h_t.dtype))  # (B|1, W)
-        x = self.pose_embed(h_t).view(B, cfg.pose_tokens, cfg.width) + self.token_embed + temb[:, None, :]
+        x = self.pose_embed(with_context(h_t, context, cfg.context_dim)).view(B, cfg.pose_tokens, cfg.width)
+        x = x + self.token_embed + temb[:, None, :]
         for block in self.blocks:
             x = block(x, condition)
         return self.head(self.norm(x).flatten(1))

@@ -33,7 +33,7 @@ from torch import nn
 
 from equigrasp.errors import require, require_int
 from equigrasp.geometry.pointcloud import farthest_point_sampling, knn
-from equigrasp.models.denoiser import timestep_embedding
+from equigrasp.models.denoiser import timestep_embedding, with_context
 from equigrasp.models.point_encoder import (
     Attention,
     _gather,
@@ -52,6 +52,8 @@ class VNDenoiserConfig:
     layers, time_dim, pose_tokens, mlp_ratio: as :class:`~equigrasp.models.denoiser.DenoiserConfig`.
     invariant_keys: tokens also carry their invariant Gram features in keys and values (see the
     module notes; False: linear keys only, as in the shipped v1 model).
+    context_dim: size of an extra per-sample input read with ``h_t`` by the pose embedding (0:
+    none); GeoDexGrasp's ``local_geometry`` puts there the cloud around the noisy hand.
     """
 
     pose_dim: int
@@ -68,12 +70,14 @@ class VNDenoiserConfig:
     pose_tokens: int = 2
     mlp_ratio: int = 2
     invariant_keys: bool = False
+    context_dim: int = 0
 
     def __post_init__(self) -> None:
         for name in ("pose_dim", "cond_dim", "num_tokens", "k", "channels", "width", "heads", "layers",
                      "time_dim", "pose_tokens", "mlp_ratio"):
             require_int(getattr(self, name), f"VNDenoiserConfig.{name}")
         require_int(self.vn_layers, "VNDenoiserConfig.vn_layers", 0)
+        require_int(self.context_dim, "VNDenoiserConfig.context_dim", 0)
         require(self.width % self.heads == 0, f"width ({self.width}) must be a multiple of heads ({self.heads})")
         require(self.time_dim % 2 == 0, f"time_dim must be even, got {self.time_dim}")
         require(self.coord_scale > 0, f"coord_scale must be > 0, got {self.coord_scale}")
@@ -209,7 +213,7 @@ class VNPoseDenoiser(nn.Module):
             self.film = nn.Linear(cfg.cond_dim, 4 * cfg.vectors)  # eq. 34: gamma (J) and beta (3J)
             with torch.no_grad():
                 self.film.bias[:cfg.vectors] += 1.0  # gamma starts near 1
-            self.pose_embed = mlp([cfg.pose_dim, W, cfg.pose_tokens * W])
+            self.pose_embed = mlp([cfg.pose_dim + cfg.context_dim, W, cfg.pose_tokens * W])
             self.token_embed = nn.Parameter(0.02 * torch.randn(cfg.pose_tokens, W))
             self.time_embed = mlp([cfg.time_dim, W, W])
             self.blocks = nn.ModuleList(_Block(cfg) for _ in range(cfg.layers))
@@ -228,13 +232,14 @@ class VNPoseDenoiser(nn.Module):
         return film[:, :self.config.vectors], film[:, self.config.vectors:]
 
     def forward(self, h_t: torch.Tensor, t: torch.Tensor, tokens: torch.Tensor, rotation: torch.Tensor,
-                shape: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+                shape: torch.Tensor, scale: torch.Tensor, context: torch.Tensor | None = None) -> torch.Tensor:
         """Predicted noise ``(S, P)`` for ``h_t (S, P)``, ``t (S,)``, tokens ``(Bc, M, J, 3)`` of the
         centred cloud, the frame ``rotation (S, 3, 3)`` the pose is expressed in, Theta_i ``(Bc, C)``,
-        Theta_s ``(Bc,)`` (Bc = S or 1)."""
+        Theta_s ``(Bc,)`` (Bc = S or 1), and ``context (S, context_dim)`` when the config has one."""
         cfg = self.config
         S = h_t.shape[0]
         require(h_t.dim() == 2 and h_t.shape[1] == cfg.pose_dim, f"h_t must be (S, {cfg.pose_dim}), got {tuple(h_t.shape)}")
+        h_t = with_context(h_t, context, cfg.context_dim)
         require(rotation.shape == (S, 3, 3), f"rotation must be ({S}, 3, 3), got {tuple(rotation.shape)}")
         require(tokens.shape[0] in (1, S) and shape.shape[0] == tokens.shape[0],
                 f"tokens and shape must have batch {S} or 1, got {tokens.shape[0]} and {shape.shape[0]}")

@@ -23,6 +23,9 @@ from equigrasp.models.vn_denoiser import VNDenoiserConfig
 STAGE3 = ("points", "vn")
 DIRECTIONS = ("learned", "external", "none")
 NUM_DIRECTIONS = 3  # Theta_d: three interaction directions (appendix eq. 14)
+LOCAL_FEATURES = 4  # local_geometry: per hand point, the offset to its nearest cloud point (3) and its length
+LOCAL_UNIT = 0.02  # m: local_geometry's offsets are in units of 2 cm (1 mm reads as 0.05) ...
+LOCAL_CLIP = 3.0  # ... clipped to +-3 units (6 cm): beyond that the hand is far from the object
 
 
 def _default_denoiser() -> dict:
@@ -70,6 +73,11 @@ class GeoDexGraspConfig:
             (m and rad), with L_p' the mean penetration depth over the hand points (m): 0.01
             moves a hand that penetrates everywhere ~1 cm a step. 0 turns it off.
         hand_points: hand surface points used by L_p (a fixed, evenly spaced subset).
+        local_geometry: stage 3 also reads where the cloud is around the hand it is denoising: at
+            the noisy pose ``h_t``, for each hand contact candidate and each of the ``hand_points``,
+            the offset to its nearest cloud point and that distance (canonical frame, in units of
+            :data:`LOCAL_UNIT`, clipped to :data:`LOCAL_CLIP`). False (the paper's): it sees the
+            cloud only through attention from the pose tokens.
         condition_rotation: the IPDF sees the pose features {Theta_e, Theta_d} (the method). False
             (ablation rows b of the paper's Table 3): it sees fixed vectors instead, so it learns
             one object-independent wrist density in the object frame; needs ``directions="none"``.
@@ -101,6 +109,7 @@ class GeoDexGraspConfig:
     contact_threshold: float = 0.02
     guidance_scale: float = 0.0
     hand_points: int = 512
+    local_geometry: bool = False
     condition_rotation: bool = True
     condition_shape: bool = True
     seed: int = 0
@@ -130,14 +139,14 @@ class GeoDexGraspConfig:
         for name in ("weight_rotation", "weight_directions", "weight_noise", "weight_contact",
                      "weight_penetration", "guidance_scale"):
             require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("condition_rotation", "condition_shape"):
+        for name in ("condition_rotation", "condition_shape", "local_geometry"):
             require(isinstance(getattr(self, name), bool), f"{name} must be true or false, got {getattr(self, name)!r}")
         require(self.condition_rotation or self.directions == "none",
                 "condition_rotation=False ignores the directions: set directions='none'")
         require(self.contact_threshold > 0, f"contact_threshold must be > 0 m, got {self.contact_threshold}")
         for key in ("num_vectors", "invariant_dim"):
             require(key not in self.ipdf, f"ipdf.{key} is derived from the encoder; leave it out")
-        for key in ("pose_dim", "cond_dim"):
+        for key in ("pose_dim", "cond_dim", "context_dim"):
             require(key not in (self.denoiser or {}), f"denoiser.{key} is derived from the hand and encoder; leave it out")
         self.ipdf_config, self.denoiser_config  # noqa: B018 - build them now: bad fields fail here
 
@@ -154,6 +163,16 @@ class GeoDexGraspConfig:
         return 3 + self.dof
 
     @property
+    def context_dim(self) -> int:
+        """Stage 3's per-sample context size: LOCAL_FEATURES per contact candidate and hand point
+        with ``local_geometry``, else 0."""
+        if not self.local_geometry:
+            return 0
+        from equigrasp.hands import get_hand
+
+        return LOCAL_FEATURES * (int(get_hand(self.hand).contact_link_index.shape[0]) + self.hand_points)
+
+    @property
     def num_vectors(self) -> int:
         """Rows of xi's equivariant part: Theta_e's channels (+ Theta_d's three directions)."""
         return self.encoder.dim + (0 if self.directions == "none" else NUM_DIRECTIONS)
@@ -165,11 +184,12 @@ class GeoDexGraspConfig:
     @property
     def denoiser_config(self) -> DenoiserConfig | VNDenoiserConfig:
         if self.stage3 == "vn":
-            return VNDenoiserConfig(pose_dim=self.pose_dim, cond_dim=self.encoder.dim, **(self.denoiser or {}))
+            return VNDenoiserConfig(pose_dim=self.pose_dim, cond_dim=self.encoder.dim, context_dim=self.context_dim,
+                                    **(self.denoiser or {}))
         fields = _default_denoiser() if self.denoiser is None else dict(self.denoiser)
         if isinstance(fields.get("encoder"), dict):
             fields["encoder"] = PointEncoderConfig(**fields["encoder"])
-        return DenoiserConfig(pose_dim=self.pose_dim, cond_dim=self.encoder.dim, **fields)
+        return DenoiserConfig(pose_dim=self.pose_dim, cond_dim=self.encoder.dim, context_dim=self.context_dim, **fields)
 
     coupled: ClassVar[bool] = False  # the coupled baseline's config (a subclass) says True
     label: ClassVar[str] = "GeoDexGrasp"

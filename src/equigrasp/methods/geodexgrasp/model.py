@@ -31,10 +31,11 @@ from safetensors.torch import load_file, save_file
 
 from equigrasp._io import atomic_path, atomic_write
 from equigrasp.errors import InvalidInputError, require
+from equigrasp.geometry.pointcloud import estimate_normals
 from equigrasp.geometry.so3 import orthonormality
 from equigrasp.grasp import Grasp
 from equigrasp.methods.base import CONFIG_FILE, check_cloud
-from equigrasp.methods.geodexgrasp.config import GeoDexGraspConfig
+from equigrasp.methods.geodexgrasp.config import LOCAL_CLIP, LOCAL_UNIT, GeoDexGraspConfig
 from equigrasp.models.denoiser import PoseDenoiser
 from equigrasp.models.diffusion import make_sampler, sample_loop
 from equigrasp.models.directions import DirectionExtractor
@@ -209,12 +210,13 @@ class GeoDexGrasp(torch.nn.Module):
         timesteps = cfg.schedule.sample_timesteps(h0.shape[0], generator)
         noise = torch.randn(h0.shape, generator=generator)
         h_t = cfg.schedule.add_noise(h0, noise, timesteps)
+        context = self.local_context(h_t, R, cloud, cloud_normals)
         if cfg.stage3 == "vn":
             centred = points[:, sub] - features.centroid[:, None, :]
             out = self.denoiser(h_t, timesteps, self.denoiser.encode_points(centred), self.stage3_frame(R, R.shape[0]),
-                                *self.shape_condition(features))
+                                *self.shape_condition(features), context)
         else:
-            out = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features))
+            out = self.denoiser(h_t, timesteps, cloud, *self.shape_condition(features), context=context)
         # L1 (Table 7) on what the network predicts: the noise (the paper's), h_0 or v
         noise_loss = (out - cfg.schedule.target(cfg.prediction, h0, noise, timesteps)).abs().mean()
         x0 = cfg.schedule.to_eps_x0(cfg.prediction, out, h_t, timesteps)[1]
@@ -234,17 +236,43 @@ class GeoDexGrasp(torch.nn.Module):
         ``smooth``: L_p as the mean depth over the hand points instead of the deepest point's
         (guidance: every penetrating point is pushed out, not only the deepest, which makes
         gradient steps on it converge)."""
-        pose = self.normalizer.unnormalize(h)
-        R, t, q = self.split_pose(pose, rotation)
-        hand = self.hand.pose(self.hand_rotation(R, h), t, q)
-        pads, _ = hand.contact_candidates()
-        surface = hand.surface_points()[:, self.hand_point_index]
+        pads, surface = self._hand_points(h, rotation)
         contact = contact_encouragement_loss(pads, cloud, threshold=self.config.contact_threshold)
         if smooth:
             penetration = torch.relu(-normal_signed_distance(surface, cloud, cloud_normals)).mean(-1)
         else:
             penetration = normal_signed_penetration_loss(surface, cloud, cloud_normals, reduce=False)
         return contact, penetration
+
+    def _hand_points(self, h: torch.Tensor, rotation: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The contact candidates (B, C, 3) and the ``hand_points`` surface points (B, H, 3) of
+        normalised poses ``h``, in the frame stage 3 sees the cloud in."""
+        R, t, q = self.split_pose(self.normalizer.unnormalize(h), rotation)
+        hand = self.hand.pose(self.hand_rotation(R, h), t, q)
+        return hand.contact_candidates()[0], hand.surface_points()[:, self.hand_point_index]
+
+    def local_context(self, h: torch.Tensor, rotation: torch.Tensor | None, cloud: torch.Tensor,
+                      normals: torch.Tensor | None) -> torch.Tensor | None:
+        """(B, context_dim) what ``local_geometry`` shows stage 3 of the cloud ``(B|1, N, 3)`` and
+        its unit outward ``normals`` (same shape; the frame of the poses) around the hand at the
+        normalised poses ``h`` (B, P): per contact candidate and hand point, the offset to its
+        nearest cloud point and its signed distance along that point's normal (> 0 outside: the
+        distance to the surface's tangent plane, finer than the points' spacing), in LOCAL_UNIT,
+        clipped to LOCAL_CLIP. None without ``local_geometry``. Frame-free: the same for the
+        object and the hand moved together, as everything stage 3 sees."""
+        if not self.config.local_geometry:
+            return None
+        require(normals is not None, "local_geometry needs the cloud's normals")
+        with torch.no_grad():
+            pads, surface = self._hand_points(h, rotation)
+            hand = torch.cat([pads, surface], dim=1)  # (B, C + H, 3)
+            b = hand.shape[0]
+            cloud = cloud[..., :3].to(hand.dtype).expand(b, -1, -1)
+            index = torch.cdist(hand, cloud).argmin(dim=2)[..., None].expand(-1, -1, 3)
+            offset = cloud.gather(1, index) - hand
+            signed = -(offset * normals.to(hand.dtype).expand(b, -1, -1).gather(1, index)).sum(-1, keepdim=True)
+            local = torch.cat([offset, signed], dim=-1) / LOCAL_UNIT
+            return local.clamp(-LOCAL_CLIP, LOCAL_CLIP).flatten(1)
 
     # ------------------------------------------------------------------ sampling
     def make_sampler(self, name: str | None = None, steps: int | None = None, order: int | None = None):
@@ -298,6 +326,8 @@ class GeoDexGrasp(torch.nn.Module):
                     "the cloud's normals (columns 3-5) must be unit vectors; normalise them or give (N, 3) points")
         if cloud.shape[0] > cfg.num_points:  # the encoder's cost grows with N; a random subset (equivariant)
             cloud = cloud[torch.randperm(cloud.shape[0], generator=generator)[:cfg.num_points]]
+        if cfg.local_geometry and cloud.shape[1] == 3:  # it reads the surface's normals: estimate them
+            cloud = torch.cat([cloud, estimate_normals(cloud)], dim=1)
         points = cloud[None, :, :3]
         features = self.features(points)
         if rotation is None:
@@ -311,12 +341,14 @@ class GeoDexGrasp(torch.nn.Module):
             frame = self.stage3_frame(rotation, n)
 
             def network(h, t):
-                return self.denoiser(h, t, tokens, frame, shape, scale)
+                return self.denoiser(h, t, tokens, frame, shape, scale,
+                                     self.local_context(h, rotation, canon, canon_normals))
         else:
             tokens, _ = self.denoiser.encode_points(canon)
 
             def network(h, t):
-                return self.denoiser(h, t, tokens=tokens, shape=shape, scale=scale)
+                return self.denoiser(h, t, tokens=tokens, shape=shape, scale=scale,
+                                     context=self.local_context(h, rotation, canon, canon_normals))
 
         def model_fn(h, t, _):  # the samplers take the noise estimate, whatever the network predicts
             return cfg.schedule.to_eps_x0(cfg.prediction, network(h, t), h, t)[0]
