@@ -17,6 +17,8 @@ from equigrasp.sim.config import (
     ShakeConfig,
     get_preset,
     preset_names,
+    preset_record,
+    stale_fields,
 )
 from equigrasp.sim.export import DexGraspBenchExport, export_dexgraspbench
 from equigrasp.sim.lift import (
@@ -36,4 +38,5 @@ __all__ = [
     "LiftResult", "LiftTest", "Scene", "build_lift_scene", "lift_and_shake",
     "ShakeConfig", "ShakeResult", "ShakeTest", "build_scene", "close_fingers", "closing_rule",
     "export_dexgraspbench", "get_preset", "judge_grasps", "judge_tasks", "preset_names",
+    "preset_record", "stale_fields",
 ]

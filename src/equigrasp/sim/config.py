@@ -9,6 +9,8 @@ hand models allow, so figures can be compared with that family.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 from dataclasses import dataclass
 
@@ -231,3 +233,36 @@ def get_preset(config: str | ShakeConfig = "default") -> ShakeConfig:
     if config not in PRESETS:
         raise UnknownNameError(f"unknown shake-test preset {config!r}; presets: {', '.join(PRESETS)}")
     return PRESETS[config]
+
+
+# Raise when the shake test's code changes a verdict without a change of ShakeConfig (records of
+# earlier labels then read as stale, :func:`stale_fields`).
+PROTOCOL_VERSION = 1
+
+
+def preset_record(config: str | ShakeConfig = "default") -> dict:
+    """The identity of a preset, stored beside the verdicts it made (JSON-ready): ``name``, every
+    field's value (``config``), ``protocol`` (:data:`PROTOCOL_VERSION`) and ``sha``, 12 hex digits
+    of the SHA-256 of the rest (a short tag; :func:`stale_fields` is the test of staleness)."""
+    config = get_preset(config)
+    fields = json.loads(json.dumps(dataclasses.asdict(config)))  # tuples -> lists, as stored
+    body = {"name": config.name, "protocol": PROTOCOL_VERSION, "config": fields}
+    sha = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
+    return body | {"sha": sha}
+
+
+def stale_fields(record: dict | None, config: str | ShakeConfig) -> tuple[str, ...]:
+    """Why verdicts recorded with ``record`` (:func:`preset_record`) are not what ``config`` gives
+    now: the names of the fields that differ, ``"protocol"`` for another protocol version, or
+    ``("unrecorded",)`` for no record; empty when they are current.
+
+    A field the record lacks (added to :class:`ShakeConfig` later) counts as its default: new
+    fields default to the old behaviour, so a preset that keeps the default is unchanged by them."""
+    if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
+        return ("unrecorded",)
+    current = preset_record(config)
+    defaults = json.loads(json.dumps(dataclasses.asdict(ShakeConfig(name=current["name"]))))
+    stored = defaults | record["config"]
+    changed = tuple(k for k in current["config"] if stored.get(k) != current["config"][k])
+    changed += tuple(sorted(set(stored) - set(current["config"])))  # a field since removed
+    return changed + (("protocol",) if record.get("protocol") != PROTOCOL_VERSION else ())
