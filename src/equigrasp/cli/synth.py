@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     index = run_synthesis(args.hand, args.objects, args.out, config=config, seed=args.seed, judge=args.judge,
                           judge_name=args.judge_name,
                           target_passed=args.target_passed, max_rounds=args.max_rounds, keep_failed=args.keep_failed,
-                          scales=_scales(args.scales), also_judge=_names(args.also_judge),
+                          scales=_scales(args.scales), also_judge=_also_judge(args.also_judge),
                           splits_from=args.splits_from, flywheel_from=args.flywheel_from, device=args.device,
                           only=_names(args.only), workers=args.workers,
                           ray_address=args.ray_address, info={"command": command, "preset": args.preset})
@@ -46,6 +46,13 @@ def _scales(text: str | None) -> list[float]:
         return [float(item) for item in _names(text)]
     except ValueError:
         raise InvalidInputError(f"--scales takes comma-separated numbers like 0.80,1.25, got {text!r}") from None
+
+
+def _also_judge(text: str | None) -> list[str] | None:
+    """``--also-judge``: None (not given: run_synthesis's default), [] for ``none``, else the names."""
+    if text is None:
+        return None
+    return [] if text.strip().lower() == "none" else _names(text)
 
 
 def _names(text: str | None) -> list[str]:
@@ -80,7 +87,9 @@ def add_parser(sub) -> None:
                    "shake for the dexterous hands, whose only choice it is)")
     p.add_argument("--judge", default="default", help="shake-test preset: default, dexgraspbench")
     p.add_argument("--also-judge", default=None, metavar="PRESETS",
-                   help="comma-separated further shake-test presets; each candidate's verdict is metric judge_<preset>")
+                   help="comma-separated further shake-test presets; each candidate's verdict is metric judge_<preset> "
+                   "(default: every preset but --judge for a new folder, so each candidate carries both the default "
+                   "and the dexgraspbench verdict; the folder's own presets on a resume; 'none' for none)")
     p.add_argument("--scales", default=None, metavar="S1,S2",
                    help="also build every object at these scales (ids <set>/<key>@0.80); objects outside the hand's "
                    "graspable range are left out")

@@ -20,7 +20,13 @@ one that exists is complete: a run that is killed and restarted skips the shards
 
 Verdicts of further judges are metrics ``judge_<preset>`` (B,) float32 0/1 (:data:`JUDGE_PREFIX`):
 the panda pipeline stores the shared shake test's that way beside its lift-test labels, and
-``equigrasp synth --also-judge PRESET`` a second shake-test preset's beside the first.
+``equigrasp synth`` every other shake-test preset's beside the first (``--also-judge``; by
+default a new folder gets them all), with the penetration that preset's simulator measured at
+the grasp pose, ``sim_penetration_<preset>`` (B,) m (:data:`SIM_PENETRATION_PREFIX`).
+``attrs["judge_presets"]`` maps each preset whose verdicts the shard holds to its identity
+(:func:`equigrasp.sim.preset_record`), so labels made by an earlier version of a preset are
+found (:func:`equigrasp.sim.stale_fields`) and remade by ``equigrasp relabel``
+(:mod:`equigrasp.data.labels`).
 
 A shard may hold only some of the failing candidates (:func:`thin_failed`: every candidate that
 passes the judge or any ``judge_*`` verdict, and the first ``keep_failed`` of those that fail
@@ -28,11 +34,16 @@ them all, in synthesis order). Its ``attrs`` then keep the counts of everything 
 ``candidates`` (how many), ``reasons`` (reason -> how many), ``judge_passed`` (preset -> how many
 passed that ``judge_*`` verdict) and ``keep_failed``; :attr:`Shard.candidates`,
 :meth:`Shard.reason_counts` and :meth:`Shard.judge_counts` read them (a shard without them holds
-every candidate).
+every candidate). A verdict added to a thinned shard later (``equigrasp relabel``) is known only
+for the kept rows: its count over every candidate is then an estimate,
+``attrs["judge_passed_estimate"]`` (preset -> number), made from ``attrs["failed_sample_rows"]``
+(the kept rows that had failed every judge when the shard was thinned, a uniform sample of
+those; :meth:`Shard.judge_estimates`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -49,6 +60,7 @@ INDEX_FORMAT = "equigrasp-dataset"
 INDEX_VERSION = 1
 SHAKE_METRICS = ("shake_displacement", "shake_rotation", "shake_passed")
 JUDGE_PREFIX = "judge_"  # metric judge_<preset>: (B,) 0/1 verdict of that shake-test preset
+SIM_PENETRATION_PREFIX = "sim_penetration_"  # metric sim_penetration_<preset>: (B,) m, that preset's simulator
 
 
 @dataclass(frozen=True)
@@ -112,6 +124,14 @@ class Shard:
             counts = {preset: int(v.sum()) for preset, v in self.judge_verdicts().items()}
         return {preset: int(counts[preset]) for preset in sorted(counts)}
 
+    def judge_estimates(self) -> dict[str, float | None]:
+        """Preset -> number of candidates that passed its ``judge_*`` verdict over every candidate
+        judged: exact where known (:meth:`judge_counts`), else ``attrs["judge_passed_estimate"]``
+        (a verdict added after thinning), else None."""
+        exact = self.judge_counts() or {}
+        estimates = self.attrs.get("judge_passed_estimate") or {}
+        return {preset: exact.get(preset, estimates.get(preset)) for preset in self.judge_verdicts()}
+
     def passes_any(self) -> np.ndarray:
         """(B,) bool: passed the judge (``success``) or any ``judge_*`` verdict."""
         passing = np.asarray(self.success, dtype=bool).copy()
@@ -140,6 +160,8 @@ def thin_failed(shard: Shard, keep_failed: int) -> Shard:
     counts = shard.judge_counts()
     if counts:
         attrs["judge_passed"] = counts
+    if len(keep) < len(shard.grasp):  # its row numbers no longer hold (estimates made with it stay valid)
+        attrs.pop("failed_sample_rows", None)
     return Shard(shard.grasp[keep.tolist()], shard.success[keep], tuple(shard.reason[i] for i in keep),
                  {name: value[keep] for name, value in shard.metrics.items()}, attrs)
 
@@ -246,6 +268,34 @@ def write_index(root: str | os.PathLike, info: dict | None = None) -> dict:
     with atomic_write(root / "index.json", "w") as f:
         json.dump(index, f, indent=1, sort_keys=True)
     return index
+
+
+@contextlib.contextmanager
+def dataset_lock(root: str | os.PathLike, command: str = "synth"):
+    """Hold the dataset folder ``root``'s lock (``root/.synth.lock``) for a command that writes its
+    shards (``synth``, ``relabel``); a clear error while another one holds it."""
+    import fcntl
+
+    root = Path(root)
+    with open(root / ".synth.lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InvalidInputError(f"another `equigrasp synth` or `equigrasp relabel` is writing into {root}; "
+                                    f"wait for it" + (" or choose a new --out" if command == "synth" else "")) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def remove_stale_temporaries(root: str | os.PathLike) -> int:
+    """Delete the temporary files a killed shard writer left in ``root/shards`` (call it holding
+    :func:`dataset_lock`, which rules out a live writer); returns how many."""
+    stale = list((Path(root) / "shards").glob(".*.tmp"))
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return len(stale)
 
 
 def load_index(root: str | os.PathLike) -> dict:

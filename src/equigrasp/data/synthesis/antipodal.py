@@ -402,7 +402,7 @@ def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lif
     from equigrasp.data.synthesis.pipeline import object_seed
     from equigrasp.hands import get_hand
     from equigrasp.objects import load_object
-    from equigrasp.sim import judge_grasps
+    from equigrasp.sim import judge_grasps, preset_record
 
     if judge_name not in PANDA_JUDGES:
         raise InvalidInputError(f"panda_shard(judge_name={judge_name!r}): choose one of {', '.join(PANDA_JUDGES)}")
@@ -426,6 +426,7 @@ def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lif
         "shake_displacement": np.stack([r.displacements for r in judged]),
         "shake_rotation": np.stack([r.rotations for r in judged]),
         "shake_passed": np.stack([r.passed for r in judged]).astype(np.float32),
+        f"sim_penetration_{judge_preset}": np.array([r.penetration for r in judged], dtype=np.float32),
     }
     labels = lifted
     if judge_name == "shake":
@@ -433,7 +434,7 @@ def panda_shard(object_id: str, config: AntipodalConfig = AntipodalConfig(), lif
         metrics["judge_lift"] = np.array([r.success for r in lifted], dtype=np.float32)
     counts = {k: info[k] for k in ("samples", "ray_hits", "antipodal", "fitting", "placed", "collision_free")}
     attrs = {"generator": "antipodal", "hand": hand.name, "seed": seed, "judge_preset": judge_preset,
-             "judge_name": judge_name,
+             "judge_name": judge_name, "judge_presets": {judge_preset: preset_record(judge_preset)},
              "antipodal_config": dataclasses.asdict(config), "lift_config": dataclasses.asdict(lift),
              "counts": counts, "seconds": info["seconds"] + lift_seconds + judge_seconds,
              "stage_seconds": {"sampling": info["seconds"], "lift": lift_seconds, "judge": judge_seconds}}

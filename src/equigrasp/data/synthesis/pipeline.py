@@ -15,9 +15,13 @@ exactly what the shard stores), shake-tests every candidate with the shared judg
   ``shake_displacement`` (m), ``shake_rotation`` (rad), ``shake_passed`` (0/1);
 * the grasps' ``contacts`` and ``normals``: the chosen contact candidates projected onto the
   object, with the outward surface normal there;
-* with ``also_judge``: ``judge_<preset>`` (B,) 0/1, the verdict of each further shake-test
-  preset on the same stored grasps, its pass count in ``attrs["judge_passed"]`` and its time in
-  ``attrs["also_judge_seconds"]``.
+* ``sim_penetration_<judge>`` (B,) m: the deepest hand-object penetration the judge's simulator
+  measured at the grasp pose;
+* with ``also_judge``: ``judge_<preset>`` (B,) 0/1 and ``sim_penetration_<preset>``, the verdict
+  of each further shake-test preset on the same stored grasps, its pass count in
+  ``attrs["judge_passed"]`` and its time in ``attrs["also_judge_seconds"]``;
+* ``attrs["judge_presets"]``: the identity of the judge and of each further preset
+  (:func:`~equigrasp.sim.preset_record`), so stale labels are found when a preset changes.
 
 The seed of an object's run is derived from ``seed`` and the object id (stable across runs and
 machines), so shards do not depend on which worker ran them or in what order.
@@ -43,7 +47,8 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from equigrasp.data.shards import JUDGE_PREFIX, Shard, thin_failed
+from equigrasp.data.labels import judge_metrics, preset_records
+from equigrasp.data.shards import SIM_PENETRATION_PREFIX, Shard, thin_failed
 from equigrasp.data.synthesis.config import SynthesisConfig
 from equigrasp.data.synthesis.energy import (
     TERM_NAMES,
@@ -57,7 +62,7 @@ from equigrasp.metrics.forces import hand_q1
 from equigrasp.grasp import Grasp
 from equigrasp.hands import get_hand
 from equigrasp.objects import load_object
-from equigrasp.sim import DIRECTIONS, get_preset, judge_grasps
+from equigrasp.sim import DIRECTIONS, get_preset, judge_grasps, stale_fields
 
 
 def object_seed(seed: int, object_id: str) -> int:
@@ -127,7 +132,8 @@ def dexterous_shard(hand_name: str, object_id: str, config: SynthesisConfig | No
         done += 1
     attrs = {"method": "dexgraspnet-annealing" if flywheel is None else "flywheel-annealing", "hand": hand_name,
              "seed": int(seed), "object_seed": base, "judge": judge, "synthesis": config.record(), "rounds": done,
-             "target_passed": target_passed, "max_rounds": int(max_rounds)}
+             "target_passed": target_passed, "max_rounds": int(max_rounds),
+             "judge_presets": _current_records([judge, *also_judge], previous)}
     if flywheel is not None:
         attrs["flywheel"] = flywheel
     if device.type != "cpu":
@@ -161,16 +167,15 @@ def check_also_judge(judge: str, also_judge: Sequence[str]) -> tuple[str, ...]:
     return presets
 
 
-def judge_metrics(grasp: Grasp, obj, presets: Sequence[str], *, hand) -> tuple[dict[str, np.ndarray], dict]:
-    """Verdicts of further shake-test presets: metrics ``judge_<preset>`` (B,) float32 0/1 and the
-    seconds each preset took (scene building included)."""
-    metrics, seconds = {}, {}
-    for preset in presets:
-        start = time.perf_counter()
-        verdicts = judge_grasps(grasp, obj, preset, hand=hand, backend="serial")
-        seconds[preset] = time.perf_counter() - start
-        metrics[f"{JUDGE_PREFIX}{preset}"] = np.array([v.success for v in verdicts], dtype=np.float32)
-    return metrics, seconds
+def _current_records(presets: Sequence[str], previous: Shard | None) -> dict[str, dict]:
+    """``attrs["judge_presets"]`` of a shard made of new rounds and ``previous``'s: a preset whose
+    verdicts in ``previous`` came from another version of it (or are unrecorded) gets no record,
+    so the mixed verdicts read as stale (``equigrasp relabel`` remakes them)."""
+    records = preset_records(presets)
+    if previous is None:
+        return records
+    earlier = previous.attrs.get("judge_presets") or {}
+    return {p: r for p, r in records.items() if not stale_fields(earlier.get(p), p)}
 
 
 def _check_previous(previous: Shard, object_id: str, base: int, config: SynthesisConfig, judge: str,
@@ -185,6 +190,13 @@ def _check_previous(previous: Shard, object_id: str, base: int, config: Synthesi
     if not same or not isinstance(attrs.get("rounds"), int):
         raise InvalidInputError(f"the earlier shard of {object_id} was made with other options (seed, synthesis "
                                 "config or judges); it cannot be extended, build it again")
+    counts = previous.judge_counts() or {}
+    unknown = [p for p in also_judge if p not in counts]
+    if unknown:  # verdicts added by `equigrasp relabel` after thinning: known on the kept rows only
+        raise InvalidInputError(f"the earlier shard of {object_id} holds no exact count of the candidates passing "
+                                f"{', '.join(unknown)} (its verdicts came from `equigrasp relabel` after it was "
+                                "thinned, and the candidates it dropped were never judged by them); it cannot be "
+                                "extended, build it again")
     return previous
 
 
@@ -221,6 +233,7 @@ def _round(hand_name: str, hand, obj, object_id: str, problem: SynthesisProblem,
         "shake_displacement": _rows([v.displacements for v in verdicts]),
         "shake_rotation": _rows([v.rotations for v in verdicts]),
         "shake_passed": _rows([v.passed for v in verdicts]).astype(np.float32),
+        f"{SIM_PENETRATION_PREFIX}{judge}": np.array([v.penetration for v in verdicts], dtype=np.float32),
     }
     extra, extra_seconds = judge_metrics(grasp, obj, also_judge, hand=hand)
     metrics |= extra

@@ -38,7 +38,6 @@ thread each; one worker runs in this process) by default, Ray tasks when ``ray_a
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
 from collections.abc import Sequence
@@ -47,9 +46,11 @@ from pathlib import Path
 import numpy as np
 
 from equigrasp.data.shards import (
+    dataset_lock,
     finished_objects,
     load_index,
     read_shard,
+    remove_stale_temporaries,
     shard_path,
     thin_failed,
     write_index,
@@ -131,13 +132,14 @@ def check_label_judge(hand_name: str, judge_name: str | None) -> str:
 
 def _judged_also(shard, also_judge: Sequence[str]):
     """A panda shard with the verdicts of the further presets added (``judge_<preset>``)."""
+    from equigrasp.data.labels import judge_metrics, preset_records
     from equigrasp.data.shards import Shard
-    from equigrasp.data.synthesis.pipeline import judge_metrics
     from equigrasp.hands import get_hand
 
     metrics, seconds = judge_metrics(shard.grasp, shard.object_id, also_judge, hand=get_hand(shard.grasp.hand))
     attrs = shard.attrs | {"also_judge": list(also_judge), "also_judge_seconds": seconds,
-                           "seconds": shard.attrs.get("seconds", 0.0) + sum(seconds.values())}
+                           "seconds": shard.attrs.get("seconds", 0.0) + sum(seconds.values()),
+                           "judge_presets": dict(shard.attrs.get("judge_presets") or {}) | preset_records(also_judge)}
     return Shard(shard.grasp, shard.success, shard.reason, shard.metrics | metrics, attrs)
 
 
@@ -168,7 +170,7 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
                   config: SynthesisConfig | None = None, seed: int = 0, judge: str = "default",
                   judge_name: str | None = None, target_passed: int | None = None, max_rounds: int = 1,
                   keep_failed: int | None = None,
-                  scales: Sequence[float] = (), also_judge: Sequence[str] = (),
+                  scales: Sequence[float] = (), also_judge: Sequence[str] | None = None,
                   splits_from: str | os.PathLike | None = None, flywheel_from: str | os.PathLike | None = None,
                   device: str = "cpu", only: Sequence[str] = (), workers: int | None = None,
                   ray_address: str | None = None, info: dict | None = None, stream=None) -> dict:
@@ -187,7 +189,9 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
             the hand's graspable range are left out either way (:func:`build_objects`; index
             ``info["out_of_range"]`` says which and why).
         also_judge: further shake-test presets; each candidate's verdict is metric
-            ``judge_<preset>`` and thinning keeps every candidate that passes any judge.
+            ``judge_<preset>`` and thinning keeps every candidate that passes any judge. None
+            (the default): a new folder gets every preset but ``judge`` (both verdicts per
+            candidate), a resumed one the presets it was built with.
         splits_from: a dataset folder whose base objects keep their split here (test stays
             test); with it or with scales the splits are made over base objects
             (:func:`~equigrasp.data.splits.grouped_splits`) and ``subsets.json`` is written.
@@ -220,7 +224,7 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
     get_hand(hand_name)  # unknown names fail here, before any worker starts
     get_preset(judge)
     judge_name = check_label_judge(hand_name, judge_name)
-    also_judge = list(check_also_judge(judge, also_judge))
+    also_judge = list(check_also_judge(judge, _default_also_judge(out, judge) if also_judge is None else also_judge))
     if int(max_rounds) < 1 or (target_passed is not None and int(target_passed) < 1):
         raise InvalidInputError(f"need max_rounds >= 1 and target_passed >= 1, got {max_rounds}, {target_passed}")
     if keep_failed is not None:
@@ -245,14 +249,13 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
             "out_of_range": out_of_range,
             "synthesis": (config or SynthesisConfig()).record() if hand_name != "panda" else None} | (info or {})
     stream = sys.stderr if stream is None else stream
-    with _folder_lock(out):
+    with dataset_lock(out):
         done = finished_objects(out)
         # the folder's index info, read once (None: a new folder)
         old = load_index(out).get("info", {}) if done and (out / "index.json").exists() else None
         _check_resume(out, meta, old, parted=bool(only))
         meta = _with_history(meta, old or {})
-        for stale in (out / "shards").glob(".*.tmp"):  # a killed writer's; the lock rules out a live one
-            stale.unlink(missing_ok=True)
+        remove_stale_temporaries(out)  # a killed writer's; the lock rules out a live one
         grouping = earlier if earlier is not None else ({} if scales else None)  # None: v1's make_splits
         _write_splits(out, ids, seed, earlier=grouping, earlier_from=meta["splits_from"])
         ids = _in_build_order(out, ids)
@@ -292,6 +295,16 @@ def run_synthesis(hand_name: str, objects: str | Sequence[str], out: str | os.Pa
         raise SynthesisFailed(f"{len(failed)} of {len(todo)} objects failed ({', '.join(sorted(failed))}); "
                               f"see index.json 'failed' for the errors; rerun the same command to retry them")
     return index
+
+
+def _default_also_judge(out: str | os.PathLike, judge: str) -> list[str]:
+    """``also_judge=None``: the presets the folder ``out`` was built with, or, for a new folder,
+    every preset but ``judge`` (datasets carry the verdict of every preset per candidate)."""
+    from equigrasp.sim import preset_names
+
+    if (Path(out) / "index.json").is_file():
+        return list(load_index(out).get("info", {}).get("also_judge", []))
+    return [p for p in preset_names() if p != judge]
 
 
 class SynthesisFailed(EquigraspError):
@@ -454,22 +467,6 @@ def _in_build_order(out: Path, ids: list[str]) -> list[str]:
         return ids
     rank = {i: k for k, i in enumerate(grouped.build_order(load_splits(out), grouped.load_subset_order(out)))}
     return sorted(ids, key=lambda i: rank.get(i, len(rank)))
-
-
-@contextlib.contextmanager
-def _folder_lock(out: Path):
-    import fcntl
-
-    with open(out / ".synth.lock", "w") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise InvalidInputError(f"another `equigrasp synth` is writing into {out}; wait for it or "
-                                    "choose a new --out") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _report(entry: dict, progress: Progress, out: Path, stream) -> None:
