@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from equigrasp.errors import EquigraspError
 
 # in the order `equigrasp --help` lists them
-COMMANDS = ("hands", "objects", "eval", "export", "import_", "synth", "card", "pretrain", "train", "sample",
+COMMANDS = ("hands", "objects", "eval", "export", "import_", "synth", "relabel", "card", "pretrain", "train", "sample",
             "serve", "view", "demo")
 
 

@@ -45,6 +45,8 @@ def dataset_stats(root: str | Path) -> dict:
             "rounds": shard.attrs.get("rounds", 1),
             "reasons": shard.reason_counts(),
             "judge_passed": shard.judge_counts(),
+            "judge_estimate": shard.judge_estimates(),
+            "stale": _stale_presets(shard),
             "skipped": shard.attrs.get("skipped"),
         })
     candidates = sum(r["candidates"] for r in rows)
@@ -64,16 +66,33 @@ def dataset_stats(root: str | Path) -> dict:
 
 def _judge_totals(rows: list[dict], both: dict[str, int], candidates: int, passed: int) -> dict:
     """Per further judge (metric ``judge_<preset>``): candidates that passed it (None where a shard
-    thinned before the counts were recorded hides them), their share of all candidates, and the
-    share of the main test's passes that pass it too."""
+    thinned before the counts were recorded hides them), their share of all candidates
+    (``estimated`` where a verdict added after thinning makes it an estimate,
+    :meth:`~equigrasp.data.shards.Shard.judge_estimates`), the share of the main test's passes
+    that pass it too, and the objects whose verdicts are stale (another version of the preset)."""
     totals = {}
     for preset in sorted(both):
-        counts = [r["judge_passed"] for r in rows if r["kept"]]
-        known = all(c is not None and preset in c for c in counts)
-        n = sum(c[preset] for c in counts) if known else None
-        totals[preset] = {"passed": n, "pass_rate": n / candidates if known and candidates else None,
-                          "of_passed": both[preset] / passed if passed else math.nan}
+        kept = [r for r in rows if r["kept"]]
+        known = all(r["judge_passed"] is not None and preset in r["judge_passed"] for r in kept)
+        estimates = [r["judge_estimate"].get(preset) for r in kept]
+        if known:
+            n = sum(r["judge_passed"][preset] for r in kept)
+        else:
+            n = sum(estimates) if all(e is not None for e in estimates) else None
+        totals[preset] = {"passed": n, "pass_rate": n / candidates if n is not None and candidates else None,
+                          "estimated": not known and n is not None,
+                          "of_passed": both[preset] / passed if passed else math.nan,
+                          "stale": [r["object_id"] for r in kept if preset in r["stale"]]}
     return totals
+
+
+def _stale_presets(shard) -> list[str]:
+    """The shake-test presets whose ``judge_*`` verdicts in ``shard`` another version of the preset
+    made (or an unrecorded one)."""
+    from equigrasp.data.labels import stale_reasons
+    from equigrasp.sim import preset_names
+
+    return [p for p in shard.judge_verdicts() if p in preset_names() and stale_reasons(shard, p)]
 
 
 def _subset_counts(root: Path) -> dict[str, tuple[int, int]] | None:
@@ -122,9 +141,20 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
                 f"; Q1 > 0 for {100 * s['q1_positive']:.0f} % of them (Ferrari-Canny of the synthesised pose's "
                 "contacts within 5 mm, one per finger and the palm, before the judge closes the hand)."), ""]
     for preset, j in s["judges"].items():
-        rate = "" if j["pass_rate"] is None else f"passes {100 * j['pass_rate']:.1f} % of all candidates ({j['passed']}); "
+        if j["pass_rate"] is None:
+            rate = ""
+        elif j["estimated"]:
+            rate = (f"passes about {100 * j['pass_rate']:.1f} % of all candidates (about {j['passed']:.0f}, estimated: "
+                    "its verdicts were added after the failing candidates were thinned, so the kept ones, a uniform "
+                    "sample, stand for the rest); ")
+        else:
+            rate = f"passes {100 * j['pass_rate']:.1f} % of all candidates ({j['passed']}); "
         lines += [f"The `{preset}` shake test (metric `judge_{preset}`) {rate}{100 * j['of_passed']:.1f} % of the "
                   f"grasps that passed {_short_test_name(info)} pass it too.", ""]
+        if j["stale"]:
+            lines += [f"The `{preset}` verdicts of {len(j['stale'])} of {len(s['objects'])} objects were made by another "
+                      f"version of the preset (or an unrecorded one); `equigrasp relabel DIR --preset {preset}` "
+                      "remakes them.", ""]
     dropped = info.get("out_of_range") or {}
     if dropped.get("count"):
         r = dropped["range_m"]
@@ -144,9 +174,8 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
               + "pen. mean / max (mm) | Q1 > 0 | joint std (rad) | rot. div. (deg) | rounds | core s |",
               "|---|---|---|---|" + "---|" * len(judges) + "---|---|---|---|---|---|"]
     for r in s["objects"]:
-        counts = r["judge_passed"] or {}
         lines.append(f"| `{r['object_id']}` | {r['split']} | {r['candidates']} | {r['passed']} | "
-                     + "".join(f"{counts.get(p, '-')} | " for p in judges) +
+                     + "".join(f"{_count(r, p)} | " for p in judges) +
                      f"{_fmt(r['penetration_mm'])} / {_fmt(r['penetration_max_mm'])} | "
                      f"{_fmt(100 * r['q1_positive'], 0)} % | {_fmt(r['joint_std_rad'], 3)} | "
                      f"{_fmt(r['rotation_diversity_deg'], 1)} | {r['rounds']} | {_fmt(r['core_seconds'], 0)} |")
@@ -159,6 +188,15 @@ def dataset_card(root: str | Path, name: str, *, rebuild_command: str | None = N
         lines += ["", f"Objects with fewer than 100 passing grasps ({len(few)}): "
                   + ", ".join(f"`{o}`" for o in few) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _count(row: dict, preset: str) -> str:
+    """A per-object count of a further judge's passes: exact, ``~N`` estimated, or ``-``."""
+    exact = (row["judge_passed"] or {}).get(preset)
+    if exact is not None:
+        return str(exact)
+    estimate = row["judge_estimate"].get(preset)
+    return "-" if estimate is None else f"~{estimate:.0f}"
 
 
 def _kept_sentence(s: dict) -> str:
