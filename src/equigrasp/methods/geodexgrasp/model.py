@@ -48,7 +48,7 @@ from equigrasp.physics.contact import (
     contact_encouragement_loss,
     normal_signed_penetration_loss,
 )
-from equigrasp.physics.penetration import normal_signed_distance
+from equigrasp.physics.penetration import nearest_object_points, normal_signed_distance
 
 METHOD = "geodexgrasp"
 WEIGHTS_FILE = "model.safetensors"
@@ -266,11 +266,9 @@ class GeoDexGrasp(torch.nn.Module):
         with torch.no_grad():
             pads, surface = self._hand_points(h, rotation)
             hand = torch.cat([pads, surface], dim=1)  # (B, C + H, 3)
-            b = hand.shape[0]
-            cloud = cloud[..., :3].to(hand.dtype).expand(b, -1, -1)
-            index = torch.cdist(hand, cloud).argmin(dim=2)[..., None].expand(-1, -1, 3)
-            offset = cloud.gather(1, index) - hand
-            signed = -(offset * normals.to(hand.dtype).expand(b, -1, -1).gather(1, index)).sum(-1, keepdim=True)
+            _, nearest, nearest_normals = nearest_object_points(hand, cloud.to(hand.dtype), normals.to(hand.dtype))
+            offset = nearest - hand
+            signed = -(offset * nearest_normals).sum(-1, keepdim=True)
             local = torch.cat([offset, signed], dim=-1) / LOCAL_UNIT
             return local.clamp(-LOCAL_CLIP, LOCAL_CLIP).flatten(1)
 
