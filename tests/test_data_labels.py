@@ -19,10 +19,10 @@ from equigrasp.errors import InvalidInputError
 from equigrasp.sim import judge_grasps, preset_record, stale_fields
 
 # Rows of shadow-v1's committed shards on which the two presets disagree (found by judging their
-# first 60 rows with both): sphere row 9 fails `default` but passes `dexgraspbench`; box row 26
+# first 60 rows with both): sphere row 8 fails `default` but passes `dexgraspbench`; box row 26
 # passes `default` but fails `dexgraspbench`; rows 0 pass both, sphere row 1 fails both.
 SPHERE, BOX = "primitives/sphere_r040", "primitives/box_x060_y060_z060"
-ROWS = {SPHERE: [0, 9, 1], BOX: [0, 26]}
+ROWS = {SPHERE: [0, 8, 1], BOX: [0, 26]}
 SOURCE = "datasets/shadow-v1"
 
 
@@ -96,7 +96,7 @@ def test_relabel_adds_the_judges_verdicts_and_a_rerun_is_a_no_op(tmp_path):
 def test_a_partial_run_resumes_and_stale_labels_are_replaced(tmp_path, monkeypatch):
     import equigrasp.data.labels as labels
 
-    tiny_dataset(tmp_path, {SPHERE: [9], BOX: [26]})
+    tiny_dataset(tmp_path, {SPHERE: [8], BOX: [26]})
     real = labels.judge_metrics
 
     def dies_on_the_box(grasp, obj, presets, *, hand):
@@ -174,7 +174,7 @@ def test_bad_input_gives_clear_errors(tmp_path, capsys):
 
 def test_the_cli_relabels_without_writing_through_a_linked_shard(tmp_path, capsys):
     source = tmp_path / "source"
-    tiny_dataset(source, {SPHERE: [9]})
+    tiny_dataset(source, {SPHERE: [8]})
     copy = tmp_path / "copy"  # as `bench/diagnose.py subset` makes one: its shards link to the source's
     (copy / "shards").mkdir(parents=True)
     shard_path(copy, SPHERE).symlink_to(shard_path(source, SPHERE))

@@ -48,11 +48,13 @@ def test_wrapped_power_grasp_passes_with_margin(preset, scene, wrapped):
     assert result.success and result.reason == "passed"
     assert result.passed.all()
     limit = local.config.translation_threshold
-    assert result.displacements.max() < 0.5 * limit  # measured 2.3 mm (default), 7.4 mm (dexgraspbench)
-    assert np.degrees(result.rotations.max()) < 5.0  # measured 1.9 deg, 2.6 deg
+    assert result.displacements.max() < 0.5 * limit  # measured 2.3 mm (default), 2.4 mm (dexgraspbench)
+    assert np.degrees(result.rotations.max()) < 5.0  # measured 1.9 deg, 1.6 deg
     assert result.penetration < 2e-3  # fingers closed onto the surface: ~0.6 mm
     fingers = {link for link in result.contact_links if link.endswith("distal")}
-    assert len(fingers) >= 3
+    # the grasp is closed onto the primitives' surface; dexgraspbench collides with Menagerie's
+    # hand, whose index and ring fingertips then sit 2-4 mm off it (touching once squeezed)
+    assert len(fingers) >= (4 if preset == "default" else 2)
 
 
 def test_hand_far_from_object_fails_every_direction(judge, wrapped):

@@ -61,4 +61,6 @@ SPEC = HandSpec(
     # shadow-v1: 40 mm objects pass 10-17 % of candidates, 93 mm-thick ones 11-17 %, the 110 mm
     # sphere and the 121 mm-thick piggybank none (0 of 1024 each)
     graspable_extent=GraspableExtent(min_longest=0.04, max_longest=0.25, max_shortest=0.12),
+    # MuJoCo Menagerie's collision geoms, DexGraspBench's hand (scripts/extract_menagerie_shadow.py)
+    benchmark_geometry="shadow_menagerie.json",
 )

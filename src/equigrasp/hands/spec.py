@@ -112,6 +112,10 @@ class HandSpec:
         graspable_extent: the object sizes the hand can plausibly hold (None: any), used by
             dataset builds to choose objects and scaled instances.
         extra: pip extra that installs the assets (None: default install).
+        benchmark_geometry: file in ``equigrasp/hands/assets`` holding the collision geometry
+            DexGraspBench simulates for this hand, used by shake tests with
+            ``hand_geometry="benchmark"`` (:mod:`equigrasp.hands.benchmark_geometry`); None:
+            the hand has none and such tests keep its primitives.
     """
 
     name: str
@@ -133,3 +137,4 @@ class HandSpec:
     surface_weights: dict[str, float] = field(default_factory=dict)
     graspable_extent: GraspableExtent | None = None
     extra: str | None = None
+    benchmark_geometry: str | None = None

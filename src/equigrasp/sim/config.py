@@ -19,6 +19,7 @@ from equigrasp.errors import InvalidInputError, UnknownNameError, require_int
 INTEGRATORS = ("euler", "implicit", "implicitfast", "rk4")
 CONES = ("pyramidal", "elliptic")
 PENETRATION_POSES = ("grasp", "pregrasp")
+HAND_GEOMETRIES = ("primitives", "benchmark")
 TRACKED_POINTS = ("com", "origin")
 
 # The six push directions, unit vectors in the OBJECT frame, in the order results are reported.
@@ -62,6 +63,11 @@ class ShakeConfig:
         arm_collisions: the links between the root and the palm (Shadow's forearm and wrist)
             collide; False takes their geoms out of collision (DexGraspBench's Shadow has
             neither link).
+        hand_geometry: what the hand collides with: ``"primitives"``, its fitted primitives (what
+            synthesis optimises against), or ``"benchmark"``, the geometry DexGraspBench simulates
+            where the hand declares one (``HandSpec.benchmark_geometry``; Shadow: MuJoCo
+            Menagerie's collision geoms and link placement, :mod:`equigrasp.hands.benchmark_geometry`;
+            other hands keep their primitives).
 
     Protocol:
         pregrasp_scale, squeeze_scale: the default pregrasp and squeeze targets, used when a
@@ -111,6 +117,7 @@ class ShakeConfig:
     joint_armature: float | None = None
     joint_frictionloss: float | None = None
     arm_collisions: bool = True
+    hand_geometry: str = "primitives"
     pregrasp_scale: float = 0.9
     squeeze_scale: float = 1.1
     close_time: float = 0.4
@@ -133,6 +140,7 @@ class ShakeConfig:
         _choice("cone", self.cone, CONES)
         _choice("penetration_pose", self.penetration_pose, PENETRATION_POSES)
         _choice("tracked_point", self.tracked_point, TRACKED_POINTS)
+        _choice("hand_geometry", self.hand_geometry, HAND_GEOMETRIES)
         for field in ("timestep", "push_time", "check_interval", "translation_threshold",
                       "rotation_threshold", "object_density", "push_acceleration", "impratio"):
             _positive(field, getattr(self, field))
@@ -211,7 +219,7 @@ PRESETS: dict[str, ShakeConfig] = {
         solref=(0.005, 1.0), solimp=(0.5, 0.99, 0.0001), contact_on_object=False,
         object_mass=0.1, actuator_kp=None, actuator_kv=0.0, actuator_force_limit=3.0,
         clamp_targets=False, joint_damping=0.05, joint_armature=0.0002, joint_frictionloss=0.01,
-        arm_collisions=False,
+        arm_collisions=False, hand_geometry="benchmark",
         pregrasp_scale=0.9, squeeze_scale=1.1, close_time=0.4, squeeze_time=0.4, ramp_stages=10,
         hold_object=False, push_acceleration=10.0, push_time=2.0, check_interval=0.2,
         translation_threshold=0.05, rotation_threshold=math.radians(15.0), tracked_point="origin",

@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from equigrasp.errors import InvalidInputError
+from equigrasp.hands.benchmark_geometry import apply_benchmark_geometry, load_benchmark_geometry
 from equigrasp.hands.sim import SimHand, add_object_body, simulation_model
 from equigrasp.sim.config import ShakeConfig, get_preset
 from equigrasp.sim.targets import ClosingRule, closing_rule
@@ -103,6 +104,8 @@ def build_scene(hand, obj, config: str | ShakeConfig = "default") -> Scene:
                             force_limit=config.actuator_force_limit)
     _set_options(spec, config)
     _set_hand_dynamics(spec, hand, config)
+    if config.hand_geometry == "benchmark" and hand.spec.benchmark_geometry:
+        apply_benchmark_geometry(spec, hand, load_benchmark_geometry(hand.spec.benchmark_geometry))
     body = add_object_body(spec, OBJECT_BODY)
     for i, part in enumerate(parts):
         mesh = spec.add_mesh(name=f"object_part{i}")
