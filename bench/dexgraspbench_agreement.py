@@ -13,8 +13,8 @@ The labelled set:
 * ``--bundled N``: every k-th of DexGraspBench's own 400 BODex examples
   (``output/example_shadow/graspdata`` under ``--dgb-root``) so that N are taken, converted to
   equigrasp grasps by :func:`~equigrasp.sim.export.dexgraspbench_to_shadow` on objects built
-  from the example's convex pieces. equigrasp's judge holds the root at the grasp pose, so the
-  examples' pregrasp root pose (BODex moves the wrist too) is dropped on our side.
+  from the example's convex pieces, with their own pregrasp root pose (BODex moves the wrist
+  while the fingers close; the judge moves it the same way).
 
 DexGraspBench runs unchanged (``src/main.py task=eval``, one worker, the analytic force-closure
 metrics switched off) in its own venv, given by ``--dgb-python`` or ``$DEXGRASPBENCH_PYTHON``
@@ -112,7 +112,8 @@ def bundled_set(dgb_root: Path, rows: dict, keys: list[str]):
         groups[name][0].append(key)
         groups[name][2].append(Grasp(hand="shadow", rotation=rotation[:1], translation=translation[:1],
                                      joints=joints[:1], joint_names=hand.joint_names, pregrasp_joints=joints[1:2],
-                                     squeeze_joints=joints[2:3], object_id=name))
+                                     squeeze_joints=joints[2:3], pregrasp_rotation=rotation[1:2],
+                                     pregrasp_translation=translation[1:2], object_id=name))
     return [(keys, keys, name, obj, Grasp.cat(grasps), [None] * len(keys))
             for name, (keys, obj, grasps) in groups.items()]
 

@@ -36,7 +36,7 @@ def with_contacts(b: int = 5, c: int = 4) -> Grasp:
 def assert_same(a: Grasp, b: Grasp, atol: float = 1e-6) -> None:
     assert (a.hand, a.joint_names, a.object_id) == (b.hand, b.joint_names, b.object_id)
     for name in ("rotation", "translation", "joints", "pregrasp_joints", "squeeze_joints",
-                 "contacts", "normals", "forces", "scores"):
+                 "pregrasp_rotation", "pregrasp_translation", "contacts", "normals", "forces", "scores"):
         x, y = getattr(a, name), getattr(b, name)
         assert (x is None) == (y is None), name
         if x is not None:
@@ -98,6 +98,24 @@ def test_sim3_scale_moves_translation_not_joints_or_rotation():
         grasps.transform(torch.diag(torch.tensor([1.0, 1.0, -1.0])), torch.zeros(3))
     with pytest.raises(InvalidInputError, match="proper rotation"):
         grasps.transform(2 * torch.eye(3), torch.zeros(3))
+
+
+def test_pregrasp_root_pose_moves_saves_and_is_checked(tmp_path):
+    base = make_grasps(4)
+    grasps = make_grasps(4, pregrasp_rotation=random_rotations(4, 3), pregrasp_translation=base.translation + 0.01)
+    rot, t = random_rotations(1, 8)[0], torch.tensor([0.1, 0.2, -0.3])
+    moved = grasps.transform(rot, t, scale=1.5)
+    torch.testing.assert_close(moved.pregrasp_rotation, rot @ grasps.pregrasp_rotation)
+    torch.testing.assert_close(moved.pregrasp_translation, 1.5 * grasps.pregrasp_translation @ rot.T + t)
+    assert_same(Grasp.load(grasps.save(tmp_path / "g.h5")), grasps)
+    assert_same(grasps[1:3], make_grasps(4, pregrasp_rotation=grasps.pregrasp_rotation,
+                                         pregrasp_translation=grasps.pregrasp_translation)[1:3])
+    with pytest.raises(InvalidInputError, match="give both or neither"):
+        make_grasps(4, pregrasp_rotation=grasps.pregrasp_rotation)
+    with pytest.raises(InvalidInputError, match="pregrasp_rotation of grasp 2 is not a rotation"):
+        bad = grasps.pregrasp_rotation.clone()
+        bad[2] *= 2
+        make_grasps(4, pregrasp_rotation=bad, pregrasp_translation=grasps.pregrasp_translation).validate()
 
 
 def test_vector_round_trip():

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from equigrasp.errors import InvalidInputError
 from equigrasp.geometry import random_rotation
 from equigrasp.hands import get_hand
 from equigrasp.objects import ObjectModel, load_object
@@ -55,6 +56,30 @@ def test_wrapped_power_grasp_passes_with_margin(preset, scene, wrapped):
     # the grasp is closed onto the primitives' surface; dexgraspbench collides with Menagerie's
     # hand, whose index and ring fingertips then sit 2-4 mm off it (touching once squeezed)
     assert len(fingers) >= (4 if preset == "default" else 2)
+
+
+def test_a_pregrasp_root_pose_moves_the_root_onto_the_grasp(judge, scene, wrapped):
+    """BODex-style grasps start the wrist elsewhere: the root travels to the grasp pose while the
+    fingers close (DexGraspBench's protocol). Starting at the grasp pose changes nothing; starting
+    1 cm back still ends with root and palm where a fixed root holds them; a pregrasp root inside
+    the object is rejected where the preset checks penetration at the pregrasp."""
+    T, q = wrapped
+    fixed = judge(T, q)
+    palm = judge._data.mocap_pos[scene.palm_mocap].copy()
+    same = judge(T, q, T_object_pregrasp_root=T.copy())
+    assert same.success == fixed.success
+    assert np.abs(same.displacements - fixed.displacements).max() < 1e-6
+    back = judge(T, q, T_object_pregrasp_root=_moved(T, [0.0, 0.01, 0.0]))
+    assert back.success
+    assert np.allclose(judge._data.mocap_pos[scene.hand.mocap], T[:3, 3], atol=1e-12)
+    assert np.allclose(judge._data.mocap_pos[scene.palm_mocap], palm, atol=1e-12)
+    inside = _moved(T, [0.0, -0.04, 0.0])  # 4 cm toward the palm side: through the cylinder
+    assert judge(T, q, T_object_pregrasp_root=inside).reason != "penetration"  # default: grasp pose only
+    bench = ShakeTest(build_scene(get_hand("shadow"), CYLINDER, "dexgraspbench"))
+    assert bench(T, q, T_object_pregrasp_root=inside).reason == "penetration"
+    assert bench(T, q).reason == "passed"
+    with pytest.raises(InvalidInputError, match="T_object_pregrasp_root must be a finite"):
+        judge(T, q, T_object_pregrasp_root=np.eye(3))
 
 
 def test_hand_far_from_object_fails_every_direction(judge, wrapped):

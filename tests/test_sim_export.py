@@ -103,6 +103,22 @@ def test_default_pregrasp_and_squeeze_are_dexgraspbench_baseline(tmp_path):
     assert np.allclose(record["pregrasp_qpos"][:7], record["grasp_qpos"][:7])
 
 
+def test_a_grasps_own_pregrasp_root_pose_is_exported_and_read_back(tmp_path):
+    from equigrasp.sim.export import dexgraspbench_to_shadow
+
+    hand = get_hand("shadow")
+    g = _grasps(hand, (0.0, 0.0))
+    back = g.translation + g.rotation @ torch.tensor([0.0, 0.015, 0.0], dtype=g.rotation.dtype)  # 15 mm off the palm
+    moving = Grasp("shadow", g.rotation, g.translation, g.joints, g.joint_names,
+                   pregrasp_rotation=g.rotation, pregrasp_translation=back)
+    record = _read(export_dexgraspbench(moving[0], OBJECT, tmp_path).grasp_files[0])
+    assert np.linalg.norm(record["pregrasp_qpos"][:3] - record["grasp_qpos"][:3]) == pytest.approx(0.015, abs=1e-6)
+    assert np.allclose(record["squeeze_qpos"][:7], record["grasp_qpos"][:7])
+    rotation, translation, _ = dexgraspbench_to_shadow(hand, record["pregrasp_qpos"][None])
+    assert np.allclose(translation[0].numpy(), back[0].numpy(), atol=1e-6)
+    assert np.allclose(rotation[0].numpy(), g.rotation[0].numpy(), atol=1e-6)
+
+
 def test_export_refuses_other_hands(tmp_path):
     hand = get_hand("shadow")
     g = _grasps(hand, (0.0, 0.0))

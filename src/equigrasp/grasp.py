@@ -26,7 +26,8 @@ UNITS = "m,rad"
 # Per-grasp optional fields: name -> trailing shape given K joints and C contacts.
 _JOINT_FIELDS = ("joints", "pregrasp_joints", "squeeze_joints")
 _CONTACT_FIELDS = ("contacts", "normals", "forces")
-_OPTIONAL_FIELDS = ("pregrasp_joints", "squeeze_joints", "contacts", "normals", "forces", "scores")
+_OPTIONAL_FIELDS = ("pregrasp_joints", "squeeze_joints", "pregrasp_rotation", "pregrasp_translation",
+                    "contacts", "normals", "forces", "scores")
 _TENSOR_FIELDS = ("rotation", "translation", "joints", *_OPTIONAL_FIELDS)
 
 
@@ -42,6 +43,9 @@ class Grasp:
         joint_names: K names, the hand model's own joint names.
         pregrasp_joints, squeeze_joints: optional (B, K): where the fingers start and the
             targets they are driven to past the grasp (BODex / DexGraspBench convention).
+        pregrasp_rotation, pregrasp_translation: optional (B, 3, 3) and (B, 3), given together:
+            the root's pose at the pregrasp where it differs from the grasp's (BODex moves the
+            wrist while the fingers close); the judge then moves the root from it to the grasp.
         contacts, normals, forces: optional (B, C, 3) contact points (object frame), unit
             object-surface normals at them, and contact forces (N).
         scores: optional (B,) a method's own score (higher is better).
@@ -55,6 +59,8 @@ class Grasp:
     joint_names: tuple[str, ...]
     pregrasp_joints: torch.Tensor | None = None
     squeeze_joints: torch.Tensor | None = None
+    pregrasp_rotation: torch.Tensor | None = None
+    pregrasp_translation: torch.Tensor | None = None
     contacts: torch.Tensor | None = None
     normals: torch.Tensor | None = None
     forces: torch.Tensor | None = None
@@ -66,7 +72,10 @@ class Grasp:
         require(isinstance(self.rotation, torch.Tensor), "Grasp.rotation must be a torch.Tensor")
         b, k = len(self.rotation), len(self.joint_names)
         expected = {"rotation": (b, 3, 3), "translation": (b, 3), "joints": (b, k),
-                    "pregrasp_joints": (b, k), "squeeze_joints": (b, k), "scores": (b,)}
+                    "pregrasp_joints": (b, k), "squeeze_joints": (b, k), "scores": (b,),
+                    "pregrasp_rotation": (b, 3, 3), "pregrasp_translation": (b, 3)}
+        require((self.pregrasp_rotation is None) == (self.pregrasp_translation is None),
+                "Grasp.pregrasp_rotation and Grasp.pregrasp_translation come together: give both or neither")
         contact_count = None
         for name in _CONTACT_FIELDS:
             value = getattr(self, name)
@@ -144,6 +153,9 @@ class Grasp:
             "rotation": rotation @ self.rotation,
             "translation": scale * self.translation @ rotation.T + translation,
         }
+        if self.pregrasp_rotation is not None:
+            moved["pregrasp_rotation"] = rotation @ self.pregrasp_rotation
+            moved["pregrasp_translation"] = scale * self.pregrasp_translation @ rotation.T + translation
         if self.contacts is not None:
             moved["contacts"] = scale * self.contacts @ rotation.T + translation
         for name in ("normals", "forces"):
@@ -176,14 +188,17 @@ class Grasp:
             if bad.any():
                 first = int(bad.reshape(len(value), -1).any(-1).nonzero()[0, 0])
                 raise InvalidInputError(f"{source}: {name} of grasp {first} is not finite")
-        err, det = orthonormality(self.rotation)
-        bad = (err > 1e-3) | (det < 0)
-        if bad.any():
-            first = int(bad.nonzero()[0, 0])
-            raise InvalidInputError(
-                f"{source}: rotation of grasp {first} is not a rotation matrix "
-                f"(|R^T R - I| = {float(err[first]):.2e}, det = {float(det[first]):.3f}); "
-                "store R_object_root as an orthonormal 3x3 matrix with det +1")
+        for name in ("rotation", "pregrasp_rotation"):
+            if getattr(self, name) is None:
+                continue
+            err, det = orthonormality(getattr(self, name))
+            bad = (err > 1e-3) | (det < 0)
+            if bad.any():
+                first = int(bad.nonzero()[0, 0])
+                raise InvalidInputError(
+                    f"{source}: {name} of grasp {first} is not a rotation matrix "
+                    f"(|R^T R - I| = {float(err[first]):.2e}, det = {float(det[first]):.3f}); "
+                    "store R_object_root as an orthonormal 3x3 matrix with det +1")
         if joint_limits is None:
             return
         # Only the grasp itself must respect the limits: squeeze targets may lie past them.

@@ -127,7 +127,11 @@ def dexgraspbench_vectors(hand, grasps, config: ShakeConfig) -> dict[str, np.nda
                if grasps.squeeze_joints is None else grasps.squeeze_joints.detach().cpu().double().numpy())
     rotation = grasps.rotation.detach().cpu().double()
     translation = grasps.translation.detach().cpu().double()
-    return {key: shadow_to_dexgraspbench(hand, rotation, translation, torch.from_numpy(q))
+    pose = {key: (rotation, translation) for key in ("grasp_qpos", "squeeze_qpos")}
+    pose["pregrasp_qpos"] = ((rotation, translation) if grasps.pregrasp_rotation is None else
+                             (grasps.pregrasp_rotation.detach().cpu().double(),
+                              grasps.pregrasp_translation.detach().cpu().double()))
+    return {key: shadow_to_dexgraspbench(hand, *pose[key], torch.from_numpy(q))
             for key, q in (("pregrasp_qpos", pre), ("grasp_qpos", joints), ("squeeze_qpos", squeeze))}
 
 

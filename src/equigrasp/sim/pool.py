@@ -20,8 +20,9 @@ from equigrasp.sim.scene import Scene, build_scene
 from equigrasp.sim.shake import ShakeResult, ShakeTest
 
 # A grasp as the workers see it: T_object_root (4, 4), joints (K,), pregrasp (K,) | None,
-# squeeze (K,) | None, T_world_object (4, 4) | None.
-Task = tuple[np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None", "np.ndarray | None"]
+# squeeze (K,) | None, T_world_object (4, 4) | None, T_object_pregrasp_root (4, 4) | None.
+Task = tuple[np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None", "np.ndarray | None",
+             "np.ndarray | None"]
 
 
 def grasp_tasks(grasps, scene: Scene, T_world_object: np.ndarray | None = None) -> list[Task]:
@@ -43,8 +44,13 @@ def grasp_tasks(grasps, scene: Scene, T_world_object: np.ndarray | None = None) 
     pre = None if grasps.pregrasp_joints is None else _numpy(grasps.pregrasp_joints)
     squeeze = None if grasps.squeeze_joints is None else _numpy(grasps.squeeze_joints)
     placed = None if T_world_object is None else np.asarray(T_world_object, np.float64)
-    return [(T[i], joints[i], None if pre is None else pre[i], None if squeeze is None else squeeze[i], placed)
-            for i in range(len(grasps))]
+    T_pre = None
+    if grasps.pregrasp_rotation is not None:
+        T_pre = np.tile(np.eye(4), (len(grasps), 1, 1))
+        T_pre[:, :3, :3] = _numpy(grasps.pregrasp_rotation)
+        T_pre[:, :3, 3] = _numpy(grasps.pregrasp_translation)
+    return [(T[i], joints[i], None if pre is None else pre[i], None if squeeze is None else squeeze[i], placed,
+             None if T_pre is None else T_pre[i]) for i in range(len(grasps))]
 
 
 def judge_grasps(grasps, obj, config="default", *, hand=None, backend: str = "process",
@@ -87,8 +93,9 @@ def judge_tasks(scene: Scene, tasks: Sequence[Task], *, backend: str = "process"
 
 
 def _judge(judge: ShakeTest, task: Task) -> ShakeResult:
-    T_object_root, joints, pregrasp, squeeze, placed = task
-    return judge(T_object_root, joints, pregrasp_joints=pregrasp, squeeze_joints=squeeze, T_world_object=placed)
+    T_object_root, joints, pregrasp, squeeze, placed, T_pre = task
+    return judge(T_object_root, joints, pregrasp_joints=pregrasp, squeeze_joints=squeeze, T_world_object=placed,
+                 T_object_pregrasp_root=T_pre)
 
 
 def _numpy(tensor) -> np.ndarray:

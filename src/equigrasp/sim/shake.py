@@ -136,7 +136,8 @@ class ShakeTest:
 
     def __call__(self, T_object_root: np.ndarray, joints: np.ndarray, *,
                  pregrasp_joints: np.ndarray | None = None, squeeze_joints: np.ndarray | None = None,
-                 T_world_object: np.ndarray | None = None) -> ShakeResult:
+                 T_world_object: np.ndarray | None = None,
+                 T_object_pregrasp_root: np.ndarray | None = None) -> ShakeResult:
         """Judge one grasp.
 
         Args:
@@ -146,6 +147,10 @@ class ShakeTest:
                 config's scales with the scene's :class:`~equigrasp.sim.targets.ClosingRule`.
             T_world_object: (4, 4) where the object (and with it the grasp) is put in the world;
                 identity by default. Push directions follow the object frame.
+            T_object_pregrasp_root: (4, 4) the root's pose at the pregrasp, where a grasp has
+                its own (BODex's do); the root then moves from it to ``T_object_root`` while
+                the fingers close, in the same stages (position linear, rotation slerped), as
+                DexGraspBench moves it. None: the root stays at the grasp pose.
         """
         scene, config = self.scene, self.scene.config
         T_world_object = np.eye(4) if T_world_object is None else np.asarray(T_world_object, np.float64)
@@ -154,18 +159,22 @@ class ShakeTest:
         check_grasp_arrays(scene, T_object_root, {"joints": joints, "pregrasp_joints": pregrasp_joints,
                                                   "squeeze_joints": squeeze_joints})
         check_grasp_arrays(scene, T_world_object, {}, pose_name="T_world_object")
+        if T_object_pregrasp_root is not None:
+            T_object_pregrasp_root = np.asarray(T_object_pregrasp_root, np.float64)
+            check_grasp_arrays(scene, T_object_pregrasp_root, {}, pose_name="T_object_pregrasp_root")
         pregrasp = (scene.rule.targets(joints, config.pregrasp_scale) if pregrasp_joints is None
                     else np.asarray(pregrasp_joints, np.float64))
         squeeze = (scene.rule.targets(joints, config.squeeze_scale) if squeeze_joints is None
                    else np.asarray(squeeze_joints, np.float64))
         T_world_root = T_world_object @ T_object_root
+        T_world_pre = T_world_root if T_object_pregrasp_root is None else T_world_object @ T_object_pregrasp_root
 
         data = self._data
         place(scene, data, T_world_object, T_world_root, joints, joints)
         penetration, links = hand_object_contacts(scene, data, config.contact_distance)
         judged = penetration
         if config.penetration_pose == "pregrasp":
-            place(scene, data, T_world_object, T_world_root, pregrasp, joints)
+            place(scene, data, T_world_object, T_world_pre, pregrasp, joints)
             judged, _ = hand_object_contacts(scene, data, 0.0)
         if config.reject_self_penetration:
             judged = max(judged, self_penetration(scene, data))
@@ -173,7 +182,7 @@ class ShakeTest:
             return _rejected(penetration, links)
 
         def close() -> tuple:
-            return self._close(T_world_object, T_world_root, pregrasp, joints, squeeze)
+            return self._close(T_world_object, T_world_root, T_world_pre, pregrasp, joints, squeeze)
 
         start, closing = close()
         force = scene.object_mass * config.push_acceleration
@@ -189,14 +198,16 @@ class ShakeTest:
                            closing_displacement=closing[0], closing_rotation=closing[1],
                            directions=directions)
 
-    def _close(self, T_world_object, T_world_root, pregrasp, joints, squeeze):
+    def _close(self, T_world_object, T_world_root, T_world_pre, pregrasp, joints, squeeze):
         """Reset, place at the pregrasp, close to the grasp (object held if configured), release,
         squeeze. Returns the object's start pose and the (distance, angle) closing moved it."""
         scene, config, data = self.scene, self.scene.config, self._data
-        place(scene, data, T_world_object, T_world_root, pregrasp, joints)
+        place(scene, data, T_world_object, T_world_pre, pregrasp, joints)
         data.eq_active[scene.object_hold] = config.hold_object
         start = object_pose(scene, data)
-        _ramp(scene, data, pregrasp, joints, config.close_steps)
+        moving = T_world_pre is not T_world_root
+        _ramp(scene, data, pregrasp, joints, config.close_steps,
+              root=_RootPath(scene, data, T_world_pre, T_world_root) if moving else None)
         data.eq_active[scene.object_hold] = False
         _ramp(scene, data, joints, squeeze, config.squeeze_steps)
         mujoco.mj_kinematics(scene.model, data)
@@ -216,14 +227,63 @@ class ShakeTest:
         return DirectionResult(name, True, moved, turned, config.push_checks * config.check_steps * config.timestep)
 
 
-def _ramp(scene: Scene, data: mujoco.MjData, start: np.ndarray, end: np.ndarray, steps: int) -> None:
+class _RootPath:
+    """The root's (and palm mocap's) path from the pregrasp pose to the grasp pose: position
+    linear, rotation slerped (DexGraspBench's ``interplote_pose``); the palm keeps its offset."""
+
+    def __init__(self, scene: Scene, data: mujoco.MjData, T_start: np.ndarray, T_end: np.ndarray):
+        self.scene, self.p0, self.p1 = scene, T_start[:3, 3], T_end[:3, 3]
+        self.q0, self.q1 = _quat(T_start[:3, :3]), _quat(T_end[:3, :3])
+        if scene.palm_mocap >= 0:  # palm pose in the root frame, as place() put the palm mocap
+            R_palm = np.zeros(9)
+            mujoco.mju_quat2Mat(R_palm, data.mocap_quat[scene.palm_mocap])
+            self.R_root_palm = T_start[:3, :3].T @ R_palm.reshape(3, 3)
+            self.p_root_palm = T_start[:3, :3].T @ (data.mocap_pos[scene.palm_mocap] - self.p0)
+
+    def set(self, data: mujoco.MjData, s: float) -> None:
+        """Put the mocap bodies at fraction ``s`` of the path."""
+        scene = self.scene
+        p, q = (1 - s) * self.p0 + s * self.p1, _slerp(self.q0, self.q1, s)
+        data.mocap_pos[scene.hand.mocap], data.mocap_quat[scene.hand.mocap] = p, q
+        if scene.palm_mocap >= 0:
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, q)
+            R = R.reshape(3, 3)
+            data.mocap_pos[scene.palm_mocap] = p + R @ self.p_root_palm
+            data.mocap_quat[scene.palm_mocap] = _quat(R @ self.R_root_palm)
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    return q
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions (the shorter arc)."""
+    dot = float(np.dot(q0, q1))
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 1 - 1e-12:
+        q = q0 + s * (q1 - q0)
+    else:
+        angle = np.arccos(dot)
+        q = (np.sin((1 - s) * angle) * q0 + np.sin(s * angle) * q1) / np.sin(angle)
+    return q / np.linalg.norm(q)
+
+
+def _ramp(scene: Scene, data: mujoco.MjData, start: np.ndarray, end: np.ndarray, steps: int,
+          root: _RootPath | None = None) -> None:
     """Move the joint targets from ``start`` to ``end`` in ``ramp_stages`` equal increments,
-    each held for its share of ``steps`` time steps."""
+    each held for its share of ``steps`` time steps; with ``root``, the root's mocap moves along
+    its path in the same stages."""
     stages = scene.config.ramp_stages
     bounds = np.round(np.linspace(0, steps, stages + 1)).astype(int)
     for i in range(stages):
         target = start + (end - start) * (i + 1) / stages
         data.ctrl[scene.hand.actuators] = scene.hand.ctrl_from_joints(target)
+        if root is not None:
+            root.set(data, (i + 1) / stages)
         if bounds[i + 1] > bounds[i]:
             mujoco.mj_step(scene.model, data, nstep=int(bounds[i + 1] - bounds[i]))
 
