@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import numpy.lib.format as npy_format
@@ -14,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from equigrasp.data.importers import import_grasps
 from equigrasp.data.importers.dexgraspnet import FINGER_JOINTS, euler_sxyz_to_matrix
-from equigrasp.data.importers.safe_pickle import allowed_global, load_npy
+from equigrasp.data.importers.safe_pickle import BYTES_PER_FILE_BYTE, allowed_global, load_npy
 from equigrasp.errors import InvalidInputError
 from equigrasp.hands import get_hand
 
@@ -171,3 +173,82 @@ def test_missing_path_and_empty_folder(tmp_path):
         import_grasps("dexgraspnet", tmp_path / "nope.npy")
     with pytest.raises(InvalidInputError, match="no .npy"):
         import_grasps("dexgraspnet", tmp_path)
+
+
+HUGE = 400_000_000  # elements: 3.2 GB as an object array, from a file of a few hundred bytes
+
+
+class _HugeByReconstruct:
+    def __reduce__(self):
+        return _MULTIARRAY_RECONSTRUCT, (np.ndarray, (HUGE,), np.dtype("O"))
+
+
+class _HugeByState:
+    def __reduce__(self):  # how np.save writes an object array, with a shape its list cannot fill
+        return _MULTIARRAY_RECONSTRUCT, (np.ndarray, (0,), b"b"), (1, (HUGE,), np.dtype("O"), False, [None])
+
+
+class _HugeByNdarrayCall:
+    def __reduce__(self):
+        return np.ndarray, ((HUGE,), np.dtype("O"))
+
+
+_MULTIARRAY_RECONSTRUCT = np._core.multiarray._reconstruct
+
+# Loads a file under an address-space limit of what the process holds now + 256 MB: allocating
+# the file's declared arrays fails there (MemoryError), so only a refusal before allocating passes.
+_LOAD_UNDER_LIMIT = """
+import resource, sys
+from equigrasp.data.importers.safe_pickle import load_npy
+from equigrasp.errors import InvalidInputError
+held = int(next(l for l in open("/proc/self/status") if l.startswith("VmSize")).split()[1]) * 1024
+resource.setrlimit(resource.RLIMIT_AS, (held + (256 << 20), resource.getrlimit(resource.RLIMIT_AS)[1]))
+try:
+    load_npy(sys.argv[1])
+except InvalidInputError as exc:
+    print(exc)
+"""
+
+
+def _hostile_npy(path, payload: bytes, descr: str = "|O") -> int:
+    stream = io.BytesIO()
+    npy_format.write_array_header_1_0(stream, {"descr": descr, "fortran_order": False, "shape": (1,)})
+    path.write_bytes(stream.getvalue() + payload)
+    return path.stat().st_size
+
+
+@pytest.mark.parametrize("kind, refusal", [
+    ("reconstruct", "declares shape"), ("state", "declares shape"), ("ndarray-call", "refused to call numpy.ndarray"),
+    ("header", "declares shape")])
+def test_tiny_file_declaring_huge_arrays_is_refused_before_allocating(tmp_path, kind, refusal):
+    """Issue 23: a 339-byte file drove the importer to 3.4 GB before it was refused."""
+    path = tmp_path / "huge.npy"
+    if kind == "header":  # a plain float array whose header declares 3.2 GB and holds nothing
+        stream = io.BytesIO()
+        npy_format.write_array_header_1_0(stream, {"descr": "<f8", "fortran_order": False, "shape": (HUGE,)})
+        path.write_bytes(stream.getvalue())
+    else:
+        obj = {"reconstruct": _HugeByReconstruct, "state": _HugeByState, "ndarray-call": _HugeByNdarrayCall}[kind]()
+        _hostile_npy(path, pickle.dumps(obj, protocol=3))
+    assert path.stat().st_size < 400
+    done = subprocess.run([sys.executable, "-c", _LOAD_UNDER_LIMIT, str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert refusal in done.stdout and "MemoryError" not in done.stdout, done.stdout
+
+
+class _SharedArgs:
+    def __init__(self, args):
+        self.args = args
+
+    def __reduce__(self):  # the same args object each time: the pickle memoises it, ~7 bytes per array
+        return _MULTIARRAY_RECONSTRUCT, self.args
+
+
+def test_budget_covers_all_arrays_of_a_file_together(tmp_path):
+    """Arrays that each fit the file's budget may not add up past it (2,000 x 48 KB from ~14 KB)."""
+    args = (np.ndarray, (6000,), np.dtype("O"))
+    size = _hostile_npy(tmp_path / "many.npy", pickle.dumps([_SharedArgs(args) for _ in range(2000)], protocol=3))
+    assert 6000 * 8 < BYTES_PER_FILE_BYTE * size < 2000 * 6000 * 8
+    with pytest.raises(InvalidInputError, match="declares shape"):
+        load_npy(tmp_path / "many.npy")
