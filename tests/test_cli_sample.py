@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -45,6 +47,42 @@ def test_sample_refuses_bad_requests_clearly(model_dir, tmp_path, capsys):
     assert "--num must be a positive integer" in capsys.readouterr().err
     assert main(["sample", "--model", str(model_dir), "--num", "2", "--out", str(tmp_path / "g.txt")]) == 2
     assert "ending in .h5" in capsys.readouterr().err
+
+
+def test_points_below_the_models_need_is_a_user_facing_error(tmp_path, capsys):
+    """The shipped model makes 64 point tokens: fewer points is its own error, not an internal class's."""
+    out = str(tmp_path / "g.h5")
+    assert main(["sample", "--points", "20", "--num", "1", "--rank", "none", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "--points must be at least 64 for this model, got 20" in err and "VNTokenEncoder" not in err
+    assert main(["sample", "--points", "64", "--num", "1", "--rank", "none", "--out", out]) == 0
+
+
+# Runs `equigrasp sample --points 100000000` under an address-space limit of what the process holds
+# after its imports + 2 GB (a normal run takes ~0.5 GB): drawing that cloud needs ~25 GB, so only a
+# refusal before drawing exits 2 here (an allocation fails with a traceback instead).
+_HUGE_POINTS_UNDER_LIMIT = """
+import resource, sys, torch
+from equigrasp.cli import main
+from equigrasp.errors import InvalidInputError
+from equigrasp.objects.inputs import builtin_input
+held = int(next(l for l in open("/proc/self/status") if l.startswith("VmSize")).split()[1]) * 1024
+resource.setrlimit(resource.RLIMIT_AS, (held + (2 << 30), resource.getrlimit(resource.RLIMIT_AS)[1]))
+print("exit", main(["sample", "--points", "100000000", "--num", "1", "--rank", "none", "--out", sys.argv[1]]))
+try:
+    builtin_input(None, points=100_000_000, generator=torch.Generator())
+except InvalidInputError as exc:
+    print("builtin_input refused:", exc)
+"""
+
+
+def test_points_has_an_upper_bound_checked_before_drawing(tmp_path):
+    done = subprocess.run([sys.executable, "-c", _HUGE_POINTS_UNDER_LIMIT, str(tmp_path / "g.h5")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "exit 2" in done.stdout and "--points is at most 1,000,000" in done.stderr, (done.stdout, done.stderr)
+    assert "builtin_input refused: --points is at most 1,000,000" in done.stdout
+    assert not (tmp_path / "g.h5").exists()
 
 
 def test_sample_takes_a_point_cloud_and_refuses_to_judge_it(model_dir, tmp_path, capsys):

@@ -48,7 +48,7 @@ def sample_grasps(object_ref: str | None, model_ref: str | None = None, num: int
     a cloud, a depth image with ``intrinsics``); ``model_ref`` None picks the shipped model of
     ``method`` (default :data:`~equigrasp.pretrained.DEFAULT_METHOD`) for ``hand`` (default shadow);
     a ``hand`` the model is not for is refused."""
-    from equigrasp.objects.inputs import load_input
+    from equigrasp.objects.inputs import check_points, load_input
     from equigrasp.pretrained import default_model, load
 
     require(isinstance(num, int) and num >= 1, f"--num must be a positive integer, got {num!r}")
@@ -56,11 +56,14 @@ def sample_grasps(object_ref: str | None, model_ref: str | None = None, num: int
     require(refine_steps >= 0, f"--refine must be >= 0 steps, got {refine_steps}")
     check_candidates(candidates, num, rank)
     check_rank(rank, evaluator)
+    if points is not None:
+        check_points(points)
     model_ref = model_ref or default_model(method, hand)
     model = load(model_ref)
     check_hand(model, hand, model_ref)
+    points = check_points(model_points(model) if points is None else points, model_min_points(model))
     generator = torch.Generator().manual_seed(seed)
-    given = load_input(object_ref, points=points or model_points(model), generator=generator, units=units,
+    given = load_input(object_ref, points=points, generator=generator, units=units,
                        intrinsics=intrinsics, mask=mask)
     grasps, seconds = sample_for(model, given, num, generator, refine_steps=refine_steps, rank=rank,
                                  evaluator=evaluator, candidates=candidates)
@@ -91,6 +94,22 @@ def model_hand_name(model) -> str | None:
 def model_points(model) -> int:
     """The cloud size a model was trained on (2048 when it does not say)."""
     return int(getattr(getattr(model, "config", None), "num_points", 2048))
+
+
+def model_min_points(model) -> int:
+    """The fewest cloud points ``model`` samples from: its own ``min_points`` where it says, else
+    what its config's SIM(3) encoder and point-token denoiser need (16 at least)."""
+    from equigrasp.objects.inputs import MIN_SAMPLE_POINTS
+
+    own = getattr(model, "min_points", None)
+    if own is not None:
+        return max(int(own), MIN_SAMPLE_POINTS)
+    config = getattr(model, "config", None)
+    need = [MIN_SAMPLE_POINTS, getattr(getattr(config, "encoder", None), "min_points", 0)]
+    tokens = getattr(config, "denoiser_config", None) if getattr(config, "stage3", None) == "vn" else None
+    if tokens is not None:  # the point-token denoiser: k neighbours around each of num_tokens centres
+        need += [tokens.num_tokens, tokens.k]
+    return max(need)
 
 
 def sample_for(model, given, num: int, generator: torch.Generator, *, refine_steps: int = 0, rank: str = "auto",

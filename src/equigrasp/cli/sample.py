@@ -86,7 +86,7 @@ def add_parser(sub) -> None:
                         "(default: draw --num)")
     p.add_argument("--out", default="grasps.h5", help="grasp file to write (grasps.h5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cloud and the sampler (0)")
-    p.add_argument("--points", type=int, default=None, help="cloud points (default: the model's)")
+    p.add_argument("--points", type=int, default=None, help="cloud points, from the model's minimum to 1,000,000 (default: the model's)")
     p.add_argument("--refine", type=int, default=0, help="polish steps of the synthesis energy on the grasps against the cloud (0; 100 is plenty)")
     p.add_argument("--rank", default="auto", choices=RANKINGS,
                    help="what orders the grasps: evaluator (probability of passing), energy (synthesis energy on "

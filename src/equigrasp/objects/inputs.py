@@ -17,6 +17,9 @@ Clouds without normals get them from a PCA of each point's 16 nearest neighbours
 the camera (depth images) or away from the cloud's centroid (clouds; right for convex-ish objects,
 wrong in deep concavities: give normals when you have them).
 
+The model's cloud (``points``) has 16 to :data:`MAX_SAMPLE_POINTS` points, checked before any is
+drawn (models see a few thousand: a larger cloud only costs memory).
+
 Units: ``"auto"`` reads anything more than 2 m across as millimetres (no object a hand grasps is
 that big) and says so; ``"m"`` / ``"mm"`` / ``"cm"`` are taken as given, and an object that then
 measures more than 2 m or less than 5 mm is refused with the likely fix.
@@ -41,6 +44,8 @@ DEPTH_SUFFIXES = (".png", ".npy")
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 MIN_POINTS = 128
 MAX_POINTS = 5_000_000
+MIN_SAMPLE_POINTS = 16
+MAX_SAMPLE_POINTS = 1_000_000
 LARGEST_OBJECT_M = 2.0
 SMALLEST_OBJECT_M = 0.005
 NORMAL_NEIGHBOURS = 16
@@ -69,7 +74,7 @@ def load_input(ref: str | os.PathLike | None, *, points: int, generator: torch.G
                intrinsics: str | os.PathLike | None = None, mask: str | os.PathLike | None = None) -> ObjectInput:
     """Read ``ref`` (see the module) into an :class:`ObjectInput` with a ``points``-point cloud."""
     require(units == "auto" or units in UNITS, f"--units must be auto, {', '.join(UNITS)}; got {units!r}")
-    require(isinstance(points, int) and points >= 16, f"--points must be at least 16, got {points}")
+    check_points(points)
     if ref is None or not _looks_like_path(ref):
         return builtin_input(ref, points=points, generator=generator)
     path = Path(ref)
@@ -92,6 +97,17 @@ def load_input(ref: str | os.PathLike | None, *, points: int, generator: torch.G
         return _cloud_input(path, xyz, normals, points, generator, units, "cloud", [])
     raise InvalidInputError(f"{path.name}: unsupported file type {suffix!r}; give a mesh ({', '.join(MESH_ONLY)}, .ply), "
                             f"a point cloud ({', '.join(CLOUD_SUFFIXES)}) or a depth image (.png/.npy with --intrinsics)")
+
+
+def check_points(points: object, minimum: int = MIN_SAMPLE_POINTS) -> int:
+    """``points`` if it is a cloud size from ``minimum`` (a model's need) to :data:`MAX_SAMPLE_POINTS`,
+    else a clear error (raised before anything is allocated)."""
+    whose = " for this model" if minimum > MIN_SAMPLE_POINTS else ""
+    require(isinstance(points, int) and not isinstance(points, bool) and points >= minimum,
+            f"--points must be at least {minimum}{whose}, got {points!r}")
+    require(points <= MAX_SAMPLE_POINTS, f"--points is at most {MAX_SAMPLE_POINTS:,} (a model sees a few thousand; "
+                                         f"more only costs memory), got {points:,}; pass fewer")
+    return points
 
 
 def default_object_id() -> str:
@@ -121,6 +137,7 @@ def builtin_input(object_id: str | None, *, points: int, generator: torch.Genera
     """An :class:`ObjectInput` of a built-in object id only (never a file: for services)."""
     require(object_id is None or (isinstance(object_id, str) and not _looks_like_path(object_id)),
             f"{object_id!r} is not a built-in object id (like primitives/sphere_r040); send files' content instead")
+    check_points(points)
     obj = _builtin(object_id)
     return ObjectInput(obj.name, _surface_cloud(obj, points, generator), obj, "object")
 
