@@ -77,3 +77,35 @@ def test_shake_judge_gives_the_same_verdicts_on_every_backend(grasp_file):
     serial = shake_judge("default", backend="serial", progress=False)(grasps, obj)
     assert pooled.success.tolist() == serial.success.tolist()
     np.testing.assert_array_equal(pooled.displacement_m, serial.displacement_m)
+
+
+def test_eval_and_export_read_a_millimetre_mesh_with_units(tmp_path, capsys):
+    """Issue 23: the unit hint said --units mm, which eval and export did not have."""
+    import trimesh
+
+    from equigrasp.cli import main
+
+    mesh = load_object(OBJECT).mesh.copy()
+    mesh.export(tmp_path / "ball_m.stl")
+    mesh.apply_scale(1000.0)
+    mesh.export(tmp_path / "ball_mm.stl")
+    cloud, _ = load_object(OBJECT).sample_surface(64, generator=torch.Generator().manual_seed(0))
+    grasps = tmp_path / "one.h5"
+    FacingGenerator().sample(cloud, 1, generator=torch.Generator().manual_seed(1)).save(grasps)
+
+    def summary(mesh_file, *units):
+        assert main(["eval", "--grasps", str(grasps), "--object", str(tmp_path / mesh_file), *units, "--json",
+                     "--out", str(tmp_path / f"r_{mesh_file}{''.join(units)}")]) == 0
+        s = json.loads(capsys.readouterr().out)["summary"]
+        return s["success_rate"], s["penetration_mean_mm"], s["contacts_per_grasp"]
+
+    in_metres = summary("ball_m.stl", "--units", "m")
+    assert summary("ball_mm.stl", "--units", "mm") == in_metres
+    assert summary("ball_mm.stl") == in_metres  # auto, as `equigrasp sample` reads it
+    assert main(["eval", "--grasps", str(grasps), "--object", str(tmp_path / "ball_mm.stl"), "--units", "m"]) == 2
+    assert "--units mm" in capsys.readouterr().err
+    assert main(["export", "--format", "dexgraspbench", "--grasps", str(grasps), "--object",
+                 str(tmp_path / "ball_mm.stl"), "--units", "mm", "--out", str(tmp_path / "bench")]) == 0
+    assert "wrote 1 DexGraspBench grasp files" in capsys.readouterr().out
+    written = trimesh.load(next((tmp_path / "bench").rglob("simplified.obj")), force="mesh")
+    np.testing.assert_allclose(written.extents, load_object(OBJECT).extents, rtol=1e-3)  # in metres

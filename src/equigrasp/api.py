@@ -217,15 +217,17 @@ def judge(grasps, obj, *, preset: str = "default", by: str = "shake", method: st
 
 
 def evaluate_file(grasps_path: str | os.PathLike, object_ref: str | None = None, *, preset: str = "default",
-                  by: str = "shake", out_dir: str | os.PathLike | None = None):
-    """(report, files written): judge a grasp file on one object (None: the file's ``object_id``)
-    and write ``report.json``, ``report.md`` and the plots into ``out_dir`` (default
-    ``eval_<file stem>``)."""
+                  by: str = "shake", out_dir: str | os.PathLike | None = None, units: str = "auto"):
+    """(report, files written): judge a grasp file on one object (None: the file's ``object_id``;
+    a mesh file is read in ``units`` as :func:`sample_grasps` reads it:
+    :func:`~equigrasp.objects.inputs.file_object`) and write ``report.json``, ``report.md`` and
+    the plots into ``out_dir`` (default ``eval_<file stem>``)."""
     from equigrasp.grasp import Grasp
+    from equigrasp.objects.inputs import resolve_object
 
     grasps = Grasp.load(grasps_path)
-    object_ref = _object_of(grasps, object_ref, grasps_path)
-    report = judge(grasps, object_ref, preset=preset, by=by, method=Path(grasps_path).name,
+    obj = resolve_object(_object_of(grasps, object_ref, grasps_path), units)
+    report = judge(grasps, obj, preset=preset, by=by, method=Path(grasps_path).name,
                    settings={"grasps_file": str(grasps_path)})
     written = report.write(out_dir if out_dir is not None else default_report_dir(grasps_path))
     return report, written
@@ -237,15 +239,16 @@ def default_report_dir(grasps_path: str | os.PathLike) -> Path:
 
 
 def export_file(grasps_path: str | os.PathLike, out: str | os.PathLike, *, object_ref: str | None = None,
-                preset: str = "dexgraspbench"):
+                preset: str = "dexgraspbench", units: str = "auto"):
     """A grasp file as DexGraspBench grasp files under ``out`` (:func:`~equigrasp.sim.export.export_dexgraspbench`);
-    ``preset``'s pregrasp / squeeze rule fills grasps without their own."""
+    ``preset``'s pregrasp / squeeze rule fills grasps without their own; a mesh file is read in
+    ``units`` (:func:`~equigrasp.objects.inputs.file_object`)."""
     from equigrasp.grasp import Grasp
     from equigrasp.objects.inputs import resolve_object
     from equigrasp.sim.export import export_dexgraspbench
 
     grasps = Grasp.load(grasps_path)
-    obj = resolve_object(_object_of(grasps, object_ref, grasps_path))
+    obj = resolve_object(_object_of(grasps, object_ref, grasps_path), units)
     return export_dexgraspbench(grasps, obj, out, config=preset)
 
 

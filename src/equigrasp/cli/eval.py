@@ -1,4 +1,4 @@
-"""``equigrasp eval --grasps FILE --object ID|PATH [--judge shake] [--preset default] [--json] [--out DIR]``.
+"""``equigrasp eval --grasps FILE --object ID|PATH [--units auto] [--judge shake] [--preset default] [--json] [--out DIR]``.
 
 :func:`run_eval_command` judges a grasp file on one object with a judge of the registry
 (:mod:`equigrasp.eval.judges`; :func:`equigrasp.api.evaluate_file`), computes every metric,
@@ -38,7 +38,7 @@ def summary_lines(report: Report, written: dict[str, Path]) -> Iterator[str]:
 
 def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = None,
                      preset: str = "default", json_out: bool = False,
-                     out_dir: str | os.PathLike | None = None, *, judge: str = "shake",
+                     out_dir: str | os.PathLike | None = None, *, judge: str = "shake", units: str = "auto",
                      stdout: TextIO | None = None) -> int:
     """Judge a grasp file on one object and write the report; returns the exit status (0).
 
@@ -49,13 +49,14 @@ def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = No
         json_out: print the whole report as JSON instead of the summary lines.
         out_dir: where report.json / report.md / the plots go (default ``eval_<file stem>``).
         judge: the judge's name (``shake``, ``lift``).
+        units: the unit of a mesh file (``auto``, ``m``, ``cm``, ``mm``), as ``equigrasp sample`` reads it.
 
     Bad input raises :class:`~equigrasp.errors.EquigraspError` subclasses (the CLI prints them).
     """
     from equigrasp.api import evaluate_file
 
     stdout = sys.stdout if stdout is None else stdout
-    report, written = evaluate_file(grasps_path, object_ref, preset=preset, by=judge, out_dir=out_dir)
+    report, written = evaluate_file(grasps_path, object_ref, preset=preset, by=judge, out_dir=out_dir, units=units)
     if json_out:
         json.dump(report.to_dict(), stdout, indent=2, allow_nan=False)
         stdout.write("\n")
@@ -67,16 +68,18 @@ def run_eval_command(grasps_path: str | os.PathLike, object_ref: str | None = No
 
 def run(args) -> int:
     return run_eval_command(args.grasps, args.object, preset=args.preset, json_out=args.json, out_dir=args.out,
-                            judge=args.judge)
+                            judge=args.judge, units=args.units)
 
 
 def add_parser(sub) -> None:
     from equigrasp.eval.judges import DEFAULT_JUDGE, judge_names
+    from equigrasp.objects.inputs import UNITS_HELP, UNITS_NAMES
 
     p = sub.add_parser("eval", help="judge a grasp file in the MuJoCo shake test and report metrics")
     p.add_argument("--grasps", required=True, help="grasp file (HDF5, docs/grasp-format.md)")
     p.add_argument("--object", default=None,
                    help="object id or mesh file (default: the file's object_id)")
+    p.add_argument("--units", default="auto", choices=UNITS_NAMES, help=UNITS_HELP)
     p.add_argument("--judge", default=DEFAULT_JUDGE, choices=judge_names(),
                    help=f"judge: shake (the shake test), lift (the lift test of parallel-jaw grasps) ({DEFAULT_JUDGE})")
     p.add_argument("--preset", default="default", help="the judge's preset: default, dexgraspbench")

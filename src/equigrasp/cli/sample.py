@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     from equigrasp.methods.registry import method_names
+    from equigrasp.objects.inputs import UNITS_HELP, UNITS_NAMES
 
     generators = ", ".join(method_names("generator"))
     p = sub.add_parser("sample", help="generate grasps for an object with a trained model")
@@ -77,7 +78,7 @@ def add_parser(sub) -> None:
     p.add_argument("--method", default=DEFAULT_METHOD,
                    help=f"method whose shipped model to use, of {generators} ({DEFAULT_METHOD})")
     p.add_argument("--model", default=None, help="model name or saved folder (default: the shipped <method>-<hand>)")
-    p.add_argument("--units", default="auto", help="units of a file: auto (over 2 m across reads as mm), m, cm, mm")
+    p.add_argument("--units", default="auto", choices=UNITS_NAMES, help=UNITS_HELP)
     p.add_argument("--intrinsics", default=None, help="camera intrinsics JSON for a depth image (fx fy cx cy)")
     p.add_argument("--mask", default=None, help="object mask for a depth image (non-zero pixels are the object)")
     p.add_argument("--num", type=int, default=64, help="grasps (64)")

@@ -42,6 +42,8 @@ MESH_ONLY = (".obj", ".stl", ".glb", ".gltf", ".off")
 CLOUD_SUFFIXES = (".ply", ".npy", ".npz", ".pcd")
 DEPTH_SUFFIXES = (".png", ".npy")
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+UNITS_NAMES = ("auto", *UNITS)
+UNITS_HELP = "units of a mesh or cloud file: auto (over 2 m across reads as mm), m, cm, mm (auto)"
 MIN_POINTS = 128
 MAX_POINTS = 5_000_000
 MIN_SAMPLE_POINTS = 16
@@ -119,9 +121,10 @@ def default_object_id() -> str:
     return preferred if preferred in ids else ids[0]
 
 
-def resolve_object(object_ref):
+def resolve_object(object_ref, units: str = "m"):
     """An :class:`~equigrasp.objects.ObjectModel` of an object id of a built-in set, a path to a
-    mesh file (metres), or an ObjectModel itself; None is :func:`default_object_id`."""
+    mesh file (in ``units``: :func:`file_object`), or an ObjectModel itself; None is
+    :func:`default_object_id`. ``units`` applies to files only (object ids are in metres)."""
     from equigrasp.objects import ObjectModel, load_object
 
     if isinstance(object_ref, ObjectModel):
@@ -129,8 +132,22 @@ def resolve_object(object_ref):
     if object_ref is None:
         return load_object(default_object_id())
     if os.path.exists(object_ref):
-        return ObjectModel.from_file(object_ref)
+        return file_object(object_ref, units)
     return load_object(object_ref)
+
+
+def file_object(path: str | os.PathLike, units: str = "auto"):
+    """The :class:`~equigrasp.objects.ObjectModel` of a mesh file read in ``units`` (``m``, ``cm``,
+    ``mm``, or ``auto``: see the module), named ``file/<stem>``: the object ``equigrasp sample``
+    grasps for that file with the same ``units``, so its grasps can be judged and exported."""
+    from equigrasp.objects import ObjectModel
+    from equigrasp.objects.validate import read_mesh_file
+
+    require(units == "auto" or units in UNITS, f"--units must be auto, {', '.join(UNITS)}; got {units!r}")
+    path = Path(path)
+    if units != "auto":
+        return ObjectModel.from_file(path, units=units)
+    return _mesh_object(read_mesh_file(path), name=f"file/{path.stem}", units=units, label=path.name, notes=[])
 
 
 def builtin_input(object_id: str | None, *, points: int, generator: torch.Generator) -> ObjectInput:
@@ -209,10 +226,16 @@ def mesh_input(mesh, *, name: str, points: int, generator: torch.Generator, unit
                label: str | None = None) -> ObjectInput:
     """An :class:`ObjectInput` from a triangle mesh in ``units`` (``auto``: see the module),
     repaired and checked as :class:`~equigrasp.objects.ObjectModel` does; ``label`` names it in errors."""
-    from equigrasp.objects import ObjectModel
-
     label = label or name
     notes: list[str] = []
+    obj = _mesh_object(mesh, name=name, units=units, label=label, notes=notes)
+    return ObjectInput(obj.name, _surface_cloud(obj, points, generator), obj, "mesh", tuple(notes))
+
+
+def _mesh_object(mesh, *, name: str, units: str, label: str, notes: list[str]):
+    """The ObjectModel of a triangle mesh in ``units`` (``auto`` adds its guess to ``notes``)."""
+    from equigrasp.objects import ObjectModel
+
     require(len(mesh.vertices) > 0 and len(mesh.faces) > 0, f"{label} has no triangles; give a triangle mesh")
     extent = float(np.ptp(np.asarray(mesh.vertices), axis=0).max())
     if units == "auto":
@@ -220,8 +243,7 @@ def mesh_input(mesh, *, name: str, points: int, generator: torch.Generator, unit
     _check_size(extent, units, label)
     mesh = mesh.copy()
     mesh.apply_scale(UNITS[units])
-    obj = ObjectModel.from_trimesh(mesh, name)
-    return ObjectInput(obj.name, _surface_cloud(obj, points, generator), obj, "mesh", tuple(notes))
+    return ObjectModel.from_trimesh(mesh, name)
 
 
 def _auto_units(extent: float, notes: list[str], label: str) -> str:
