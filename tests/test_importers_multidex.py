@@ -169,3 +169,36 @@ def test_dexgraspanything_entry_missing_key(tmp_path):
     torch.save({"info": {}, "metadata": [{"rotations": torch.eye(3), "object_name": "o"}]}, tmp_path / "x.pt")
     with pytest.raises(InvalidInputError, match="joint_positions"):
         import_grasps("dexgraspanything", tmp_path / "x.pt")
+
+
+@pytest.mark.parametrize("d6, where", [(torch.zeros(6), "all zero"), (torch.tensor([1.0, 2, 3, 2, 4, 6]), "parallel"),
+                                      (torch.tensor([0.0, 0, 0, 0, 1, 0]), "first column zero")])
+def test_a_6d_rotation_that_names_no_rotation_is_refused(tmp_path, poses, capsys, d6, where):
+    """Issue 23: an all-zero 6-D rotation was written as R = 0 with exit 0."""
+    from equigrasp.cli import main
+
+    Rs, ts = poses
+    good = pose_vector(Rs[0], ts[0], urdf_joints())
+    bad = good.clone()
+    bad[3:9] = d6
+    torch.save({"info": {}, "metadata": [(good, "sem-Mug"), (bad, "sem-Mug")]}, tmp_path / "shadowhand.pt")
+    with pytest.raises(InvalidInputError, match=r"metadata\[1\]: the 6D rotation .* names no rotation"):
+        import_grasps("multidex", tmp_path / "shadowhand.pt")
+    assert main(["import", "multidex", str(tmp_path / "shadowhand.pt"), "--out", str(tmp_path / "out")]) == 2
+    assert "names no rotation" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_import_writes_no_file_its_reader_would_refuse(tmp_path, poses, capsys):
+    """A source rotation that is not one (here DexGraspAnything's R = 0) stops the import before any file."""
+    from equigrasp.cli import main
+
+    Rs, ts = poses
+    meta = [{"rotations": torch.as_tensor(R).float(), "translations": torch.as_tensor(b).float(),
+             "joint_positions": urdf_joints().float(), "object_name": name}
+            for R, b, name in zip(Rs, ts, ["a", "b", "c", "d"])]
+    meta[2]["rotations"] = torch.zeros(3, 3)
+    torch.save({"info": {}, "metadata": meta}, tmp_path / "x.pt")
+    assert main(["import", "dexgraspanything", str(tmp_path / "x.pt"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "object 'c'" in err and "rotation of grasp 0 is not a rotation matrix" in err, err
+    assert not (tmp_path / "out").exists()

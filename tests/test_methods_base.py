@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 
@@ -48,8 +50,19 @@ def test_draw_indices_balances_repeats():
         draw_indices(0, 2, None)
 
 
+def shadow_set(b: int = 7, seed: int = 0) -> Grasp:
+    """Valid ShadowHand grasps (what a grasp file may hold)."""
+    from equigrasp.hands import get_hand
+
+    hand = get_hand("shadow")
+    toy = grasp_set(b, hand.dof, seed)
+    lo, hi = hand.joint_limits.T
+    return Grasp("shadow", toy.rotation, toy.translation, lo + (hi - lo) * toy.joints, tuple(hand.joint_names),
+                 object_id="primitives/sphere_r040")
+
+
 def test_oracle_round_trip(tmp_path):
-    oracle = OracleGenerator(grasp_set())
+    oracle = OracleGenerator(shadow_set())
     oracle.save_pretrained(tmp_path / "oracle")
     loaded = OracleGenerator.from_pretrained(tmp_path / "oracle")
     torch.testing.assert_close(loaded.grasps.rotation, oracle.grasps.rotation, rtol=0, atol=1e-7)
@@ -66,3 +79,52 @@ def test_cloud_checks():
             check_cloud(bad, "t")
     with pytest.raises(InvalidInputError, match="cloud"):
         OracleGenerator(grasp_set()).sample(torch.zeros(5, 2), 2, generator=None)
+
+
+def _oracle_folder(tmp_path, config, grasps=None):
+    folder = tmp_path / "oracle"
+    folder.mkdir(exist_ok=True)
+    if grasps is not None:
+        grasps.save(folder / "grasps.h5", validate=False)
+    (folder / "config.json").write_text(json.dumps(config))
+    return folder
+
+
+def test_oracle_loads_only_valid_grasp_files_inside_its_folder(tmp_path):
+    """Issue 23: an oracle's grasps were loaded unchecked, so `sample` wrote NaN joints."""
+    bad = shadow_set()
+    bad.joints[2, 5] = float("nan")
+    folder = _oracle_folder(tmp_path, {"method": "oracle", "grasps": "grasps.h5"}, bad)
+    with pytest.raises(InvalidInputError, match="joints of grasp 2 is not finite"):
+        OracleGenerator.from_pretrained(folder)
+    outside = shadow_set().save(tmp_path / "elsewhere.h5")
+    for grasps, message in [(str(outside), "inside the model folder"), ("../elsewhere.h5", "inside the model folder"),
+                            (None, "'grasps' must name the grasp file"), (5, "'grasps' must name the grasp file"),
+                            (".", "not a file"), ("missing.h5", "not a file")]:
+        config = {"method": "oracle"} | ({} if grasps is None else {"grasps": grasps})
+        with pytest.raises(InvalidInputError, match=message):
+            OracleGenerator.from_pretrained(_oracle_folder(tmp_path, config))
+    with pytest.raises(InvalidInputError, match="unknown keys"):
+        OracleGenerator.from_pretrained(_oracle_folder(tmp_path, {"method": "oracle", "grasps": "g.h5", "x": 1}))
+
+
+def test_a_sampled_oracle_file_is_one_equigrasp_reads(tmp_path, capsys):
+    from equigrasp.cli import main
+
+    folder = _oracle_folder(tmp_path, {"method": "oracle", "grasps": "grasps.h5"}, shadow_set())
+    out = tmp_path / "g.h5"
+    assert main(["sample", "--model", str(folder), "--num", "3", "--rank", "none", "--out", str(out)]) == 0
+    assert len(Grasp.load(out)) == 3
+    bad = shadow_set()
+    bad.joints[:, 0] = float("nan")
+    bad.save(folder / "grasps.h5", validate=False)
+    assert main(["sample", "--model", str(folder), "--num", "3", "--rank", "none", "--out", str(tmp_path / "h.h5")]) == 2
+    assert "not finite" in capsys.readouterr().err and not (tmp_path / "h.h5").exists()
+
+
+def test_grasp_files_are_checked_before_they_are_written(tmp_path):
+    bad = shadow_set()
+    bad.rotation[1] = 0.0
+    with pytest.raises(InvalidInputError, match=r"refusing to write .*rotation of grasp 1 is not a rotation"):
+        bad.save(tmp_path / "g.h5")
+    assert not (tmp_path / "g.h5").exists()

@@ -212,12 +212,28 @@ class Grasp:
                 f"its limits [{float(lo[j]):.4f}, {float(hi[j]):.4f}] of hand {self.hand!r}; "
                 "joints are in radians (metres for prismatic joints)")
 
+    def checked(self, source: str = "grasp") -> Grasp:
+        """These grasps with the joints in their (registered) hand's order, after :meth:`validate`
+        against that hand's limits: the one check of every grasp file read (:meth:`load`) or
+        written (:meth:`save`); InvalidInputError (or UnknownNameError for the hand) names ``source``."""
+        from equigrasp.hands import get_hand
+
+        model = get_hand(self.hand)
+        grasp = _reorder_joints(self, tuple(model.joint_names), source)
+        grasp.validate(model.joint_limits, source=source)
+        return grasp
+
     # ----------------------------------------------------------------------------- files
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write an HDF5 grasp file atomically (temporary file, then rename)."""
+    def save(self, path: str | os.PathLike, *, validate: bool = True) -> Path:
+        """Write an HDF5 grasp file atomically (temporary file, then rename). With ``validate``
+        (default) it first refuses what :meth:`load` refuses (the same checks: a registered hand,
+        finite values, rotation matrices, joints within the hand's limits), so no file is written
+        that equigrasp cannot read back; ``validate=False`` writes anything (test fixtures)."""
         import h5py
 
         path = Path(path)
+        if validate:
+            self.checked(f"refusing to write {path}")
         with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
             self.write_to(f)
         return path
@@ -295,14 +311,7 @@ def _load(path: Path, validate: bool) -> Grasp:
         grasp = Grasp(hand=hand, joint_names=names, object_id=object_id, **data)
     except InvalidInputError as exc:
         raise InvalidInputError(f"{source}: {exc}") from None
-    if not validate:
-        return grasp
-    from equigrasp.hands import get_hand
-
-    model = get_hand(hand)
-    grasp = _reorder_joints(grasp, tuple(model.joint_names), source)
-    grasp.validate(model.joint_limits, source=source)
-    return grasp
+    return grasp.checked(source) if validate else grasp
 
 
 def _reorder_joints(grasp: Grasp, target: tuple[str, ...], source: str) -> Grasp:

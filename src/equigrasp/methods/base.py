@@ -116,13 +116,30 @@ class OracleGenerator:
 
     @classmethod
     def from_pretrained(cls, directory: str | os.PathLike) -> OracleGenerator:
-        """Read what :meth:`save_pretrained` wrote."""
+        """Read what :meth:`save_pretrained` wrote: ``config.json`` is ``{"method": "oracle",
+        "grasps": FILE}``. A model folder is self-contained: ``FILE`` is a relative path to a grasp
+        file inside the folder (absolute paths and ``..`` are refused), read with
+        :meth:`Grasp.load`, which validates it as every grasp file is (so the oracle never
+        returns grasps equigrasp would refuse to read)."""
         directory = Path(directory)
         path = directory / CONFIG_FILE
         if not path.is_file():
             raise InvalidInputError(f"{directory} has no {CONFIG_FILE}; "
                                     "save the generator with save_pretrained first")
-        config = json.loads(path.read_text())
-        require(config.get("method") == "oracle",
-                f"{path} is the config of method {config.get('method')!r}, not 'oracle'")
-        return cls(Grasp.load(directory / config["grasps"], validate=False))
+        try:
+            config = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InvalidInputError(f"{path} is not a valid model config ({exc})") from None
+        require(isinstance(config, dict) and config.get("method") == "oracle",
+                f"{path} is not the config of an oracle model ({{\"method\": \"oracle\", \"grasps\": FILE}})")
+        unknown = sorted(set(config) - {"method", "grasps"})
+        require(not unknown, f"{path}: unknown keys {unknown}; an oracle config has only 'method' and 'grasps'")
+        name = config.get("grasps")
+        require(isinstance(name, str) and name.strip() != "",
+                f"{path}: 'grasps' must name the grasp file in the model folder (like \"grasps.h5\"), got {name!r}")
+        require(not Path(name).is_absolute() and ".." not in Path(name).parts,
+                f"{path}: 'grasps' must be a path inside the model folder, got {name!r}; copy the grasp file "
+                f"into {directory} and name it relative to the folder")
+        grasps = directory / name
+        require(grasps.is_file(), f"{path}: 'grasps' names {name!r}, which is not a file in {directory}")
+        return cls(Grasp.load(grasps))

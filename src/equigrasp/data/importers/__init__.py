@@ -43,8 +43,12 @@ def import_grasps(format: str, path: str | os.PathLike, **kw) -> dict[str, Grasp
 def run_import_command(format: str, path: str | os.PathLike, out_dir: str | os.PathLike,
                        **kw) -> int:
     """``equigrasp import FORMAT PATH --out DIR``: one grasp file ``<object>.h5`` per object
-    (written atomically with :meth:`Grasp.save`) plus ``index.json``; prints a summary, returns 0."""
+    (written atomically with :meth:`Grasp.save`) plus ``index.json``; prints a summary, returns 0.
+    Every object's grasps pass :meth:`Grasp.checked` (what reading them back checks) before any
+    file is written."""
     grasps = import_grasps(format, path, **kw)
+    for name, grasp in grasps.items():
+        grasp.checked(f"{path}: object {name!r}")
     out = Path(out_dir)
     index = {"format": format, "source": str(path), "objects": {}}
     used: set[str] = set()

@@ -42,6 +42,16 @@ def symmetric_rot6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], dim=-1)
 
 
+def _check_rot6d(d6: torch.Tensor, where: str) -> None:
+    """A clear error unless the (6,) columns [x_raw, y_raw] span a plane (non-zero, not parallel):
+    otherwise they name no rotation and the orthogonalisation returns zeros."""
+    x, y = d6[:3], d6[3:]
+    sine = torch.linalg.cross(x, y).norm() / (x.norm() * y.norm()).clamp_min(1e-300)
+    if not (float(x.norm()) > 1e-9 and float(y.norm()) > 1e-9 and float(sine) > 1e-6):
+        raise InvalidInputError(f"{where}: the 6D rotation q[3:9] = {[round(float(v), 6) for v in d6]} has a zero "
+                                "or parallel column, so it names no rotation; fix or drop that grasp")
+
+
 def shadow_from_urdf_forearm(R_object_forearm, t_object_forearm, q_urdf, out_of_range: str,
                              source: str, names: list[str]) -> dict[str, Grasp]:
     """Forearm poses (B,3,3), (B,3) and (B, 24) URDF joints of B grasps on objects ``names``
@@ -81,6 +91,7 @@ def read_multidex_file(path: Path, out_of_range: str = "clip") -> dict[str, Gras
             raise InvalidInputError(f"{source}: metadata[{i}] must be (q33, name) or "
                                     "(q33, R_o, name) (Scene-Diffuser)")
         q = as_tensor(entry[0], (33,), f"metadata[{i}] q", source)
+        _check_rot6d(q[3:9], f"{source}: metadata[{i}]")
         R_q = symmetric_rot6d_to_matrix(q[None, 3:9])[0]
         t_q = q[:3]
         if len(entry) == 3:  # Scene-Diffuser: the object cloud was rotated by R_o
