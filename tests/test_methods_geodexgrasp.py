@@ -312,7 +312,9 @@ def test_cli_trains_a_tiny_model(data, tmp_path, capsys):
                  str(tmp_path / "tiny.json"), "--steps-rotation", "2", "--steps-pose", "2", "--batch-size", "4",
                  "--log-every", "1"])
     out, err = capsys.readouterr()
-    assert code == 0 and "wrote" in out and "eta 0:0" in out
+    # progress on stderr (README), the summary alone on stdout
+    assert code == 0 and out.splitlines() == [line for line in out.splitlines() if line.startswith("wrote")]
+    assert "eta 0:0" in err and "stage rotation" in err and "wrote" in out
     assert (tmp_path / "run" / "model" / "model.safetensors").is_file()
     assert main(["train", "geodexgrasp", "--data", str(data), "--out", str(tmp_path / "run"), "--config",
                  str(tmp_path / "tiny.json"), "--steps-rotation", "2", "--steps-pose", "2", "--batch-size", "4",

@@ -82,6 +82,24 @@ def test_rows_logged_after_the_last_checkpoint_are_dropped_on_resume(tmp_path):
     assert steps == list(range(1, 10))
 
 
+def test_a_resumed_or_restarted_run_removes_what_killed_writes_left(tmp_path):
+    """Issue 23: a run killed while writing latest.json left ``.latest.json.*.tmp`` for good."""
+    import tempfile
+
+    trained(tmp_path, 5)
+    step = tmp_path / "checkpoints" / "step-00000005"
+    folders = (tmp_path / "checkpoints", step, tmp_path, tmp_path / "best")
+    kept = {p: p.read_bytes() for p in (*step.iterdir(), tmp_path / "checkpoints" / "latest.json")}
+    (tmp_path / "notes.tmp").write_text("not a temporary of ours")
+    for folder, name in zip(folders, ("latest.json", "model.safetensors", "log.csv", "model.safetensors")):
+        folder.mkdir(exist_ok=True)
+        os.close(tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")[0])  # as atomic_path names them
+    assert all(list(f.glob(".*.tmp")) for f in folders)
+    trained(tmp_path, 5)  # finished: it resumes at its end, writes nothing, and cleans up
+    assert not any(list(f.glob(".*.tmp")) for f in folders)
+    assert {p: p.read_bytes() for p in kept} == kept and (tmp_path / "notes.tmp").is_file()
+
+
 def test_bad_checkpoint_and_bad_config_are_clear_errors(tmp_path):
     trained(tmp_path, 5)
     (tmp_path / "checkpoints" / "step-00000005" / "model.safetensors").write_bytes(b"not a safetensors file")

@@ -38,6 +38,17 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         Path(tmp).unlink(missing_ok=True)
 
 
+def remove_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries :func:`atomic_path` leaves in ``folder`` (``.<name>.<random>.tmp``;
+    not in its subfolders) when its process is killed mid-write; returns them. Call it only where
+    no other process is writing into ``folder`` (a run's own folders, as the run starts)."""
+    folder = Path(folder)
+    stale = [p for p in folder.glob(".*.tmp") if p.is_file()] if folder.is_dir() else []
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     """Open a file for writing that appears at ``path`` only once it is complete.

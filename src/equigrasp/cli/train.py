@@ -28,7 +28,9 @@ def run(args: argparse.Namespace) -> int:
     config = spec.config.from_dict(overrides)
     options = {dest: getattr(args, dest) for dest in args.method_options}
     options["val_split"] = None if args.val_split == "none" else args.val_split
-    log = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    def log(line: str) -> None:  # progress: stderr, unbuffered; stdout has only the summary
+        print(line, file=sys.stderr, flush=True)
+
     data = [folder for folder in args.data.split(",") if folder]
     model, steps = spec.train(data, args.out, config, train_config(args), options, log)
     params = sum(p.numel() for p in model.parameters())
@@ -59,7 +61,7 @@ def add_parser(sub) -> None:
                        help="split whose loss is checked at every checkpoint; each stage keeps its best weights "
                             "('none': keep the last step) (val)")
         add_training_arguments(m, steps=False)
-        m.add_argument("--json", action="store_true", help="progress on stderr, one JSON summary on stdout")
+        m.add_argument("--json", action="store_true", help="one JSON summary on stdout (progress is on stderr)")
         before = len(m._actions)
         if spec.add_arguments is not None:
             spec.add_arguments(m)

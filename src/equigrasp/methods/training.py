@@ -13,7 +13,8 @@
 * **Checkpoints** ``OUT/checkpoints/step-XXXXXXXX/`` hold ``model.safetensors`` and
   ``optimizer.safetensors`` (tensors; the rest of the optimizer state in the file's metadata);
   ``OUT/checkpoints/latest.json`` names the newest complete one and is replaced atomically after
-  it is written, so a run killed at any moment resumes from its last checkpoint. No pickle.
+  it is written, so a run killed at any moment resumes from its last checkpoint; the temporary
+  files a killed write leaves are removed when the run starts or resumes. No pickle.
 * **Log** ``OUT/log.csv``: long format ``step,epoch,name,value`` (loss terms, ``lr``,
   ``seconds``); a resumed run drops rows past its checkpoint first.
 * **Model selection** (optional): ``validate()`` -> terms, run at every checkpoint (rank 0),
@@ -39,7 +40,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from equigrasp._io import atomic_path, atomic_write
+from equigrasp._io import atomic_path, atomic_write, remove_temporaries
 from equigrasp.errors import InvalidInputError, require, require_int
 
 LATEST = "latest.json"
@@ -127,6 +128,8 @@ def fit(model: torch.nn.Module, dataset, config: TrainConfig, out: str | os.Path
         _check_same_run(out, settings)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
+        for folder in (out, out / "checkpoints", *(out / "checkpoints").glob("step-*"), out / BEST):
+            remove_temporaries(folder)  # what a killed write left (only rank 0 writes here)
         _truncate_log(out / "log.csv", start)
         with atomic_write(out / "train_config.json", "w") as f:
             json.dump(settings, f, indent=2)
