@@ -85,6 +85,22 @@ def test_points_has_an_upper_bound_checked_before_drawing(tmp_path):
     assert not (tmp_path / "g.h5").exists()
 
 
+def test_an_unwritable_out_is_refused_before_sampling(model_dir, tmp_path, capsys, monkeypatch):
+    """Issue 23: --out into a folder that cannot be written failed with a traceback after sampling."""
+    from equigrasp import api
+
+    def never(*args, **kwargs):
+        raise AssertionError("sampled before checking --out")
+
+    monkeypatch.setattr(api, "sample_grasps", never)
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "folder.h5").mkdir()
+    for out, message in [(tmp_path / "a_file" / "g.h5", "cannot be written"), (tmp_path / "folder.h5", "is a folder"),
+                         ("/proc/equigrasp-test/g.h5", "cannot be written")]:
+        assert main(["sample", "--model", str(model_dir), "--num", "1", "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_sample_takes_a_point_cloud_and_refuses_to_judge_it(model_dir, tmp_path, capsys):
     import numpy as np
 

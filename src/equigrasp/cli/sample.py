@@ -32,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix not in (".h5", ".hdf5"):
         raise InvalidInputError(f"--out must be an HDF5 grasp file ending in .h5, got {out}")
+    check_writable(out)
     grasps, given, seconds = api.sample_grasps(
         args.object, args.model, args.num, seed=args.seed, points=args.points, refine_steps=args.refine,
         units=args.units, intrinsics=args.intrinsics, mask=args.mask, hand=args.hand, method=args.method,
@@ -39,8 +40,10 @@ def run(args: argparse.Namespace) -> int:
     if args.judge and given.object is None:
         raise InvalidInputError(f"--judge simulates the object, which needs its mesh; {args.object} is a {given.kind} "
                                 "(sample without --judge, or give the mesh)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    grasps.save(out)
+    try:
+        grasps.save(out)
+    except OSError as exc:
+        raise InvalidInputError(f"--out {out}: cannot write it ({exc.strerror or exc}); pick another --out") from None
     model = args.model or f"{args.method}-{grasps.hand}"
     summary = {"object": given.name, "input": given.kind, "hand": grasps.hand, "model": model, "grasps": len(grasps),
                "seconds": round(seconds, 3), "grasps_per_second": round(len(grasps) / seconds, 1), "file": str(out),
@@ -63,6 +66,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"judge ({args.preset}): success {100 * summary['success_rate']:.1f} %, mean penetration "
               f"{summary['penetration_mean_mm']:.1f} mm; report in {summary['report']}")
     return 0
+
+
+def check_writable(out: Path) -> None:
+    """A clear error, before any sampling, unless a file can be created in ``out``'s folder (made
+    if missing) and ``out`` is not a folder: a probe file is created there and removed."""
+    import tempfile
+
+    if out.is_dir():
+        raise InvalidInputError(f"--out {out} is a folder; give a file name ending in .h5")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out.parent):
+            pass
+    except OSError as exc:
+        raise InvalidInputError(f"--out {out}: its folder {out.parent} cannot be written ({exc.strerror or exc}); "
+                                "pick another --out") from None
 
 
 def add_parser(sub) -> None:
