@@ -59,3 +59,40 @@ def test_the_default_model_ships_loads_by_name_and_samples_valid_grasps():
     hand_points = model.hand.surface_points(grasps.rotation, grasps.translation, grasps.joints)
     gap = load_object("primitives/cylinder_r030_h120").signed_distance(hand_points.double()).abs().amin(dim=1)
     assert float(gap.max()) < 0.05  # every hand is at the object (its nearest point within 5 cm of the surface)
+
+
+def _merged(base: dict, change: dict) -> dict:
+    """``base`` with ``change``'s values, objects merged key by key."""
+    return base | {k: _merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+                   for k, v in change.items()}
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"weight_rotation": "x"}, "config.weight_rotation must be a number, got 'x'"),
+    ({"encoder": "x"}, "config.encoder must be a JSON object of Sim3EncoderConfig fields"),
+    ({"ipdf": 5}, "config.ipdf must be a JSON object, got 5"),
+    ({"denoiser": "abc"}, "config.denoiser must be a JSON object, got 'abc'"),
+    ({"condition_shape": 1}, "config.condition_shape must be true or false"),
+    ({"encoder": {"vn": {"knn": "3"}}}, "config.encoder.vn.knn must be an integer"),
+    ({"encoder": {"foo": 1}}, r"config.encoder: unknown Sim3EncoderConfig fields \['foo'\]"),
+    ({"schedule": {"foo": 1}}, r"config.schedule: unknown NoiseSchedule fields \['foo'\]"),
+    ({"ipdf": {"foo": 1}}, "IPDFConfig.* unexpected keyword argument 'foo'"),
+    ({"denoiser": {"foo": 1}}, "VNDenoiserConfig.* unexpected keyword argument 'foo'"),
+])
+def test_bad_config_values_are_errors_naming_the_field(tmp_path, capsys, change, message):
+    """Issue 23: these gave tracebacks (TypeError, AttributeError) from inside the config."""
+    import json
+    import shutil
+
+    from equigrasp.cli import main
+    from equigrasp.pretrained import SHIPPED_DIR
+
+    folder = tmp_path / "model"
+    shutil.copytree(SHIPPED_DIR / "geodexgrasp-shadow", folder)
+    saved = json.loads((folder / "config.json").read_text())
+    saved["config"] = _merged(saved["config"], change)
+    (folder / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(InvalidInputError, match=message):
+        equigrasp.load(folder)
+    assert main(["sample", "--model", str(folder), "--num", "1", "--out", str(tmp_path / "g.h5")]) == 2
+    assert "config" in capsys.readouterr().err

@@ -73,7 +73,7 @@ def load(name_or_path: str | os.PathLike):
     if spec.kind == "evaluator":
         raise InvalidInputError(f"{path} is a grasp evaluator, not a grasp generator; load it with "
                                 "equigrasp.load_evaluator (CLI: sample --rank evaluator --evaluator PATH)")
-    return spec.model.from_pretrained(path)
+    return _from_pretrained(spec, path)
 
 
 def load_evaluator(name_or_path: str | os.PathLike):
@@ -82,7 +82,24 @@ def load_evaluator(name_or_path: str | os.PathLike):
     path, spec = _method_of(name_or_path)
     if spec.kind != "evaluator":
         raise InvalidInputError(f"{path} holds a {spec.name!r} model, not a grasp evaluator")
-    return spec.model.from_pretrained(path)
+    return _from_pretrained(spec, path)
+
+
+def _from_pretrained(spec, path: Path):
+    """``spec``'s model rebuilt from ``path``, its config's field types checked first
+    (:func:`~equigrasp.methods.config_types.check_config_types`); a value that still does not fit
+    the config (a sub-config's unknown key) is an InvalidInputError naming the file, not a traceback."""
+    from equigrasp.methods.config_types import check_config_types
+
+    config = path / CONFIG_FILE
+    saved = json.loads(config.read_text())  # _resolve read it already: it is a JSON object
+    if spec.config is not None and isinstance(saved.get("config"), dict):
+        check_config_types(spec.config, saved["config"], f"{config}: config")
+    try:
+        return spec.model.from_pretrained(path)
+    except (TypeError, AttributeError, KeyError) as exc:
+        raise InvalidInputError(f"{config}: a value does not fit the {spec.name} config ({exc}); "
+                                "compare the file with one equigrasp saved") from None
 
 
 def _method_of(name_or_path: str | os.PathLike):

@@ -18,6 +18,7 @@ from equigrasp.cli._training import add_training_arguments, read_json, set_threa
 
 
 def run(args: argparse.Namespace) -> int:
+    from equigrasp.methods.config_types import check_config_types
     from equigrasp.methods.registry import get_method
 
     spec = get_method(args.method)
@@ -25,6 +26,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = read_json(args.config)
     if args.hand is not None:
         overrides["hand"] = args.hand
+    check_config_types(spec.config, overrides, args.config or "--config")
     config = spec.config.from_dict(overrides)
     options = {dest: getattr(args, dest) for dest in args.method_options}
     options["val_split"] = None if args.val_split == "none" else args.val_split
