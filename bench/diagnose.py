@@ -4,7 +4,8 @@
         --objects train:6,test:6 --n 32 [--rows full,oracle_rotation,...] [--out ladder.json]
     python bench/diagnose.py subset --data datasets/shadow-v1 --objects household/cup --out /tmp/mem1
 
-``ladder`` judges (shake test, ``--preset``) grasps from each rung on the first K objects of
+``ladder`` judges (shake test, ``--preset``, with the success under ``--also-judge``, by default
+``dexgraspbench``, beside it) grasps from each rung on the first K objects of
 each named split (those with passing grasps, sorted by id), ``--n`` grasps an object. Every
 oracle takes the object's passing dataset grasps in shard order (cycled to ``--n``):
 
@@ -215,12 +216,26 @@ class Ladder:
         return pool[torch.argsort(scores, descending=True)[:self.n].tolist()]
 
 
-def judge_row(grasps: Grasp, object_id: str, preset: str, workers: int) -> dict:
-    results = judge_grasps(grasps, object_id, preset, backend="process" if workers > 1 else "serial", workers=workers)
+def judge_row(grasps: Grasp, object_id: str, preset: str, workers: int, also: tuple[str, ...] = ()) -> dict:
+    """Success, clean success and mean penetration under ``preset``; success under each of ``also``
+    too (``success_<preset>``)."""
+    def run(name):
+        return judge_grasps(grasps, object_id, name, backend="process" if workers > 1 else "serial", workers=workers)
+
+    results = run(preset)
     pen = np.array([1e3 * r.penetration for r in results])
     ok = np.array([r.success for r in results])
-    return {"success": int(ok.sum()), "clean": int((ok & (pen <= CLEAN_MM)).sum()), "n": len(results),
+    cell = {"success": int(ok.sum()), "clean": int((ok & (pen <= CLEAN_MM)).sum()), "n": len(results),
             "penetration_mm": float(pen.mean())}
+    for name in also:
+        cell[f"success_{name}"] = int(sum(r.success for r in run(name)))
+    return cell
+
+
+def also_presets(args) -> tuple[str, ...]:
+    """The further presets a table reports beside ``--preset`` (``--also-judge``; 'none': none)."""
+    names = [] if args.also_judge == "none" else args.also_judge.split(",")
+    return tuple(n for n in names if n and n != args.preset)
 
 
 def ladder(args) -> None:
@@ -239,19 +254,20 @@ def ladder(args) -> None:
         sys.exit(f"unknown rows {unknown}; rows: {', '.join(ROWS)}")
     objects = pick_objects(data, args.objects)
     out = {"model": args.model, "data": args.data, "n": args.n, "preset": args.preset, "refine": args.refine,
-           "objects": objects, "cells": {}}
+           "also": list(also_presets(args)), "objects": objects, "cells": {}}
     for split, ids in objects.items():
         for row in rows:
             variants = [row] + ([f"{row}+refine"] if args.refine else [])
             for object_id in ids:
                 start = time.perf_counter()
                 grasps = bench.grasps(row, object_id)
-                cells = {row: judge_row(grasps, object_id, args.preset, args.workers)}
+                cells = {row: judge_row(grasps, object_id, args.preset, args.workers, also_presets(args))}
                 if args.refine:
                     refined = refine(grasps, bench.cloud(object_id), model.hand,
                                      dataclasses.replace(REFINE_CONFIG, iterations=args.refine),
                                      generator=bench.generator(object_id, row + "refine"))
-                    cells[f"{row}+refine"] = judge_row(refined, object_id, args.preset, args.workers)
+                    cells[f"{row}+refine"] = judge_row(refined, object_id, args.preset, args.workers,
+                                                       also_presets(args))
                 for name in variants:
                     out["cells"].setdefault(split, {}).setdefault(name, {})[object_id] = cells[name]
                 print(f"{split} {row:16s} {object_id:40s} " + "  ".join(
@@ -266,7 +282,9 @@ def ladder(args) -> None:
 def table(out: dict) -> str:
     splits = list(out["cells"])
     names = list(next(iter(out["cells"].values())))
-    head = "| what feeds the judge | " + " | ".join(f"{s}: success / clean / pen. mm" for s in splits) + " |"
+    also = out.get("also", [])
+    head = "| what feeds the judge | " + " | ".join(
+        f"{s}: success / clean / pen. mm" + "".join(f" / {a}" for a in also) for s in splits) + " |"
     lines = [head, "|---|" + "---|" * len(splits)]
     for name in names:
         cells = []
@@ -275,7 +293,8 @@ def table(out: dict) -> str:
             n = sum(v["n"] for v in per.values()) or 1
             ok, clean = sum(v["success"] for v in per.values()), sum(v["clean"] for v in per.values())
             pen = np.mean([v["penetration_mm"] for v in per.values()]) if per else float("nan")
-            cells.append(f"{100 * ok / n:.1f} % / {100 * clean / n:.1f} % / {pen:.1f}")
+            extra = "".join(f" / {100 * sum(v[f'success_{a}'] for v in per.values()) / n:.1f} %" for a in also)
+            cells.append(f"{100 * ok / n:.1f} % / {100 * clean / n:.1f} % / {pen:.1f}{extra}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     sizes = ", ".join(f"{s}: {len(out['objects'][s])} objects" for s in splits)
     return "\n".join(lines) + f"\n\n{out['n']} grasps an object ({sizes}), preset {out['preset']}"
@@ -383,6 +402,8 @@ def main() -> None:
     p.add_argument("--n", type=int, default=32)
     p.add_argument("--refine", type=int, default=0, help="also judge each row after this many refinement steps")
     p.add_argument("--preset", default="default")
+    p.add_argument("--also-judge", default="dexgraspbench",
+                   help="further presets whose success the table reports beside --preset ('none')")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)

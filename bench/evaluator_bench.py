@@ -5,7 +5,9 @@
 
 ``--samples`` is a folder of a model's judged samples (``bench/judged_samples.py``): every
 object's samples were judged once (``default`` preset, plus ``dexgraspbench`` where stored), so
-the top ``--k`` of each ranking is read off the stored verdicts, with no new simulation. Rankings,
+the top ``--k`` of each ranking is read off the stored verdicts, with no new simulation; where a
+shard's ``dexgraspbench`` verdicts were made by an earlier version of that preset
+(:func:`~equigrasp.data.labels.stale_reasons`), the top ``--k`` are judged with the current one. Rankings,
 on the cloud the model sampled from (the dataset cloud, the model's ``num_points``, seed 0):
 
 * ``none``: the samples in the model's order (its first ``k``; the expected success of any ``k``);
@@ -35,6 +37,8 @@ CLEAN_M = 0.005
 
 def main() -> int:
     from equigrasp.data.dataset import ObjectClouds, load_splits
+    from equigrasp.data.labels import stale_reasons
+    from equigrasp.sim import judge_grasps
     from equigrasp.data.shards import load_index, read_shard
     from equigrasp.hands import get_hand
     from equigrasp.methods.evaluator_training import auc_within
@@ -68,7 +72,9 @@ def main() -> int:
         cloud = torch.cat([points, normals], dim=1)
         grasps, success = shard.grasp, shard.success
         pen = shard.metrics["penetration"]
-        dgb = shard.metrics.get("judge_dexgraspbench", np.full(len(success), np.nan))
+        stale = stale_reasons(shard, "dexgraspbench") != ()
+        dgb = (np.full(len(success), np.nan) if stale
+               else shard.metrics["judge_dexgraspbench"].astype(float))
         start = time.perf_counter()
         scores = {"evaluator": evaluator.score(cloud, grasps).numpy()}
         seconds += time.perf_counter() - start
@@ -77,6 +83,11 @@ def main() -> int:
         scores["none"] = -np.arange(len(grasps), dtype=np.float64)
         for name, s in scores.items():
             top = np.argsort(-s, kind="stable")[:args.k]
+            if stale:
+                todo = [int(i) for i in top if not np.isfinite(dgb[i])]
+                if todo:
+                    dgb[todo] = [r.success for r in judge_grasps(grasps[todo], object_id, "dexgraspbench",
+                                                                hand=hand, backend="serial")]
             rows[name]["success"].append(success[top].mean())
             rows[name]["clean"].append((success[top] & (pen[top] <= CLEAN_M)).mean())
             rows[name]["dexgraspbench"].append(np.nanmean(dgb[top]) if np.isfinite(dgb).any() else np.nan)
