@@ -11,11 +11,14 @@
 frame, best score first, judged in the shake test on request (meshes and ids only). The schema is
 at ``/openapi.json`` (no interactive docs page: it would load scripts from a CDN).
 
-Models load once and stay loaded. Work runs on ``workers`` threads; up to ``queue`` more requests
-wait, and one beyond that is answered 429 at once. Bodies over ``max_body_bytes`` get 413, clouds,
-meshes and grasp counts over their limits 400, and a request not answered within ``timeout_s``
-503. Every error is ``{"error": message}`` with the message the CLI would print. It binds to
-127.0.0.1 unless told otherwise: there is no authentication.
+Models load once and stay loaded. A request takes its place in the queue before its body is
+read: work (parsing the body included) runs on ``workers`` threads, up to ``queue`` more requests
+wait or are still sending their bodies, and one beyond that is answered 429 at once. Bodies over
+``max_body_bytes`` get 413 unread, bodies holding more JSON values than any request within the
+limits needs 413 unparsed, a body not in within ``read_timeout_s`` 408, clouds, meshes and grasp
+counts over their limits 400, and a request not answered within ``timeout_s`` 503. Every error
+is ``{"error": message}`` with the message the CLI would print. It binds to 127.0.0.1 unless
+told otherwise: there is no authentication.
 """
 
 import asyncio
@@ -43,21 +46,40 @@ class ServiceLimits:
 
     max_points: int = 200_000
     max_faces: int = 200_000
+    max_vertices: int = 200_000
     max_num: int = 1024
     max_judged: int = 64
     max_body_bytes: int = 16 * 1024 * 1024
     timeout_s: float = 120.0
+    read_timeout_s: float = 30.0
     workers: int = 1
     queue: int = 16
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if field.name == "timeout_s":
-                require(value > 0, f"ServiceLimits.timeout_s must be > 0 seconds, got {value}")
+            if field.name.endswith("_s"):
+                require(value > 0, f"ServiceLimits.{field.name} must be > 0 seconds, got {value}")
             else:
                 minimum = 0 if field.name == "queue" else 1
                 require(value >= minimum, f"ServiceLimits.{field.name} must be >= {minimum}, got {value}")
+
+    @property
+    def max_values(self) -> int:
+        """The most JSON values (commas plus opening brackets: an upper bound) a body within the
+        limits needs: 7 a point (6 numbers and a row), 4 a vertex or face, and some for the other
+        fields. Bodies beyond it are refused before they are parsed, which bounds parsing's time
+        and memory whatever the body holds."""
+        return max(7 * self.max_points, 4 * (self.max_vertices + self.max_faces)) + 256
+
+
+# a request names at most 14 fields (GraspRequest's and Mesh's); counted as ':', which strings
+# may hold too, so with room to spare. Bounds the errors of a body of unknown fields.
+MAX_KEYS = 64
+
+
+class TooManyValues(EquigraspError):
+    """A body holds more JSON values than any request within the limits needs (HTTP 413)."""
 
 
 class Busy(Exception):
@@ -131,12 +153,22 @@ class GraspService:
 
     # ------------------------------------------------------------------ queue
 
-    def submit(self, fn) -> Future:
-        """Run ``fn`` on a worker; :class:`Busy` when ``workers + queue`` requests are already in."""
+    def admit(self) -> None:
+        """Take a place in the queue (counted as waiting) for a request whose body is yet to be
+        read; :class:`Busy` when ``workers + queue`` requests are already in. The place goes to
+        :meth:`submit`, or back with :meth:`leave`."""
         with self._count_lock:
             if self.running + self.waiting >= self.limits.workers + self.limits.queue:
                 raise Busy()
             self.waiting += 1
+
+    def leave(self) -> None:
+        """Give back a place :meth:`admit` took, for a request that will not be submitted."""
+        with self._count_lock:
+            self.waiting -= 1
+
+    def submit(self, fn) -> Future:
+        """Run ``fn`` on a worker, in the place :meth:`admit` took."""
 
         def job():
             with self._count_lock:
@@ -150,8 +182,7 @@ class GraspService:
 
         def forget_if_cancelled(future: Future) -> None:  # timed out while still waiting: job never ran
             if future.cancelled():
-                with self._count_lock:
-                    self.waiting -= 1
+                self.leave()
 
         future = self._executor.submit(job)
         future.add_done_callback(forget_if_cancelled)
@@ -161,6 +192,27 @@ class GraspService:
         self._executor.shutdown(wait=False, cancel_futures=True)
 
     # ------------------------------------------------------------------ work
+
+    def parse(self, body: bytes) -> dict:
+        """The request in ``body`` (JSON bytes), schema-checked; :class:`TooManyValues` before
+        parsing a body holding more values than :attr:`ServiceLimits.max_values`, a pydantic
+        ``ValidationError`` for one that is not JSON or does not fit the schema. Time and memory
+        grow with the values parsed, so both are bounded (docs/service.md)."""
+        from equigrasp.service_schema import GraspRequest
+
+        limits = self.limits
+        values, keys = body.count(b",") + body.count(b"[") + body.count(b"{"), body.count(b":")
+        if values > limits.max_values:
+            raise TooManyValues(f"the body holds about {values:,} JSON values; a request takes at most "
+                                f"{limits.max_values:,} ({limits.max_points:,} points, or a mesh of "
+                                f"{limits.max_vertices:,} vertices and {limits.max_faces:,} faces)")
+        if keys > MAX_KEYS:
+            raise TooManyValues(f"the body holds {keys:,} object keys (':'); a request names at most {MAX_KEYS}")
+        request = GraspRequest.model_validate_json(body)
+        fields = dict(request)  # not model_dump(): that would copy every point
+        if request.mesh is not None:
+            fields["mesh"] = dict(request.mesh)
+        return fields
 
     def grasps(self, request: dict) -> dict:
         """The answer to one ``POST /v1/grasps`` body (already schema-checked)."""
@@ -196,6 +248,8 @@ class GraspService:
         elif request.get("mesh") is not None:
             mesh = request["mesh"]
             require(len(mesh["faces"]) <= limits.max_faces, f"mesh: at most {limits.max_faces:,} faces, got {len(mesh['faces']):,}")
+            require(len(mesh["vertices"]) <= limits.max_vertices,
+                    f"mesh: at most {limits.max_vertices:,} vertices, got {len(mesh['vertices']):,}")
             given = mesh_input(mesh_from_arrays(mesh["vertices"], mesh["faces"]), name="request/mesh", label="mesh",
                                points=points, generator=generator, units=request["units"])
         else:
@@ -223,8 +277,10 @@ def create_app(service: GraspService):
     """The FastAPI app serving ``service``."""
     try:
         from fastapi import FastAPI, Request
-        from fastapi.exceptions import RequestValidationError
         from fastapi.responses import JSONResponse
+        from pydantic import ValidationError
+        from starlette.exceptions import HTTPException
+        from starlette.requests import ClientDisconnect
 
         from equigrasp.service_schema import Error, GraspRequest, GraspResponse
     except ImportError as exc:
@@ -232,23 +288,25 @@ def create_app(service: GraspService):
 
     limits = service.limits
 
-    errors = {code: {"model": Error} for code in (400, 411, 413, 422, 429, 500, 503)}
+    def error(status: int, message: str, headers: dict | None = None) -> JSONResponse:
+        return JSONResponse({"error": message}, status_code=status, headers=headers)
+
+    errors = {code: {"model": Error} for code in (400, 408, 411, 413, 415, 422, 429, 500, 503)}
     app = FastAPI(title="equigrasp", version=__version__, docs_url=None, redoc_url=None,
                   description="Grasps for robot hands from a point cloud, a mesh or an object id.")
 
-    @app.exception_handler(RequestValidationError)
-    async def invalid(_request, exc: RequestValidationError):
-        parts = [f"{'.'.join(str(p) for p in e['loc'] if p != 'body') or 'body'}: {e['msg']}" for e in exc.errors()[:5]]
-        return JSONResponse({"error": "invalid request: " + "; ".join(parts)}, status_code=422)
+    @app.exception_handler(HTTPException)
+    async def http_error(_request, exc: HTTPException):  # 404, 405, ...: the documented shape too
+        return error(exc.status_code, str(exc.detail), exc.headers)
 
     @app.middleware("http")
     async def bounded_body(request: Request, call_next):
         length = request.headers.get("content-length")
         if length is not None and length.isdigit() and int(length) > limits.max_body_bytes:
-            return JSONResponse({"error": f"the body is {int(length):,} bytes; the limit is {limits.max_body_bytes:,} "
-                                          "(send fewer points, or a smaller mesh)"}, status_code=413)
+            return error(413, f"the body is {int(length):,} bytes; the limit is {limits.max_body_bytes:,} "
+                              "(send fewer points, or a smaller mesh)")
         if length is None and request.method == "POST":
-            return JSONResponse({"error": "send a Content-Length header (chunked bodies are not taken)"}, status_code=411)
+            return error(411, "send a Content-Length header (chunked bodies are not taken)")
         return await call_next(request)
 
     @app.get("/health")
@@ -260,25 +318,59 @@ def create_app(service: GraspService):
     async def models() -> list[dict]:
         return service.describe()
 
-    @app.post("/v1/grasps", response_model=GraspResponse, responses=errors)
-    async def grasps(body: GraspRequest):
+    # the body is read and parsed here (GraspService.parse, on a worker), not by FastAPI, which
+    # would parse all of it on the event loop before any limit: the schema is named by hand
+    body_schema = {"$ref": "#/components/schemas/GraspRequest"}
+
+    @app.post("/v1/grasps", response_model=GraspResponse, responses=errors, openapi_extra={
+        "requestBody": {"required": True, "content": {"application/json": {"schema": body_schema}}}})
+    async def grasps(request: Request):
+        media = request.headers.get("content-type", "").partition(";")[0].strip().lower()
+        if media != "application/json":
+            return error(415, "send the body as JSON, with the header content-type: application/json "
+                              f"(got {media or 'no content-type'})")
         try:
-            future = service.submit(lambda: service.grasps(body.model_dump()))
+            service.admit()
         except Busy:
-            return JSONResponse({"error": f"busy: {limits.workers + limits.queue} requests are already in; "
-                                          "retry shortly"}, status_code=429, headers={"Retry-After": "1"})
+            return error(429, f"busy: {limits.workers + limits.queue} requests are already in; retry shortly",
+                         {"Retry-After": "1"})
+        try:
+            body = await asyncio.wait_for(request.body(), limits.read_timeout_s)
+        except (asyncio.TimeoutError, ClientDisconnect):
+            service.leave()
+            return error(408, f"the body ({int(request.headers['content-length']):,} bytes announced) did not "
+                              f"arrive within {limits.read_timeout_s:g} s")
+        except BaseException:
+            service.leave()
+            raise
+        future = service.submit(lambda: service.grasps(service.parse(body)))
         try:
             return await asyncio.wait_for(asyncio.wrap_future(future), limits.timeout_s)
         except asyncio.TimeoutError:
-            return JSONResponse({"error": f"no answer within {limits.timeout_s:g} s; ask for fewer grasps"},
-                                status_code=503)
+            return error(503, f"no answer within {limits.timeout_s:g} s; ask for fewer grasps")
+        except TooManyValues as exc:
+            return error(413, str(exc))
+        except ValidationError as exc:
+            found = exc.errors(include_url=False, include_input=False)
+            parts = [f"{'.'.join(str(p) for p in e['loc']) or 'body'}: {e['msg']}" for e in found[:5]]
+            more = f" (and {len(found) - 5:,} more)" if len(found) > 5 else ""
+            return error(422, "invalid request: " + "; ".join(parts) + more)
         except EquigraspError as exc:
-            return JSONResponse({"error": str(exc)}, status_code=400)
+            return error(400, str(exc))
         except Exception as exc:  # a bug, not bad input: say so, keep serving
             logging.getLogger("equigrasp.service").exception("request failed")
-            return JSONResponse({"error": f"internal error ({type(exc).__name__}: {exc}); please report it"},
-                                status_code=500)
+            return error(500, f"internal error ({type(exc).__name__}: {exc}); please report it")
 
+    request_schema = GraspRequest.model_json_schema(ref_template="#/components/schemas/{model}")
+    request_schemas = request_schema.pop("$defs", {}) | {"GraspRequest": request_schema}
+    fastapi_openapi = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            fastapi_openapi()["components"]["schemas"].update(request_schemas)
+        return app.openapi_schema
+
+    app.openapi = openapi
     return app
 
 

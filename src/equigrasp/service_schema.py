@@ -1,20 +1,38 @@
 """The JSON bodies of the grasp service (:mod:`equigrasp.service`), as pydantic models: they
-are what ``/openapi.json`` documents and what FastAPI checks requests against."""
+are what ``/openapi.json`` documents and what the service parses requests with
+(``GraspRequest.model_validate_json``: pydantic's own JSON parser, which refuses nesting deeper
+than its recursion limit and integers over 4,300 digits as invalid JSON)."""
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from equigrasp.pretrained import DEFAULT_METHOD
 
+# a request names only fields it has, with JSON's own types: no "judge": "yes", no "num": "4"
+STRICT = ConfigDict(extra="forbid", strict=True)
+
+# arrays validated up to their first bad element (one error, not one per element of a huge body),
+# rows of the widths they may have (a body of one-number rows costs no more than a valid one)
+Points = Annotated[list[Annotated[list[float], Field(min_length=3, max_length=6, fail_fast=True)]],
+                   Field(fail_fast=True)]
+Vertices = Annotated[list[Annotated[list[float], Field(min_length=3, max_length=3, fail_fast=True)]],
+                     Field(fail_fast=True)]
+Faces = Annotated[list[Annotated[list[int], Field(min_length=3, max_length=3, fail_fast=True)]],
+                  Field(fail_fast=True)]
+
 
 class Mesh(BaseModel):
-    vertices: list[list[float]] = Field(description="(V, 3) vertex positions, in `units`")
-    faces: list[list[int]] = Field(description="(F, 3) vertex indices of triangles")
+    model_config = STRICT
+
+    vertices: Vertices = Field(description="(V, 3) vertex positions, in `units`")
+    faces: Faces = Field(description="(F, 3) vertex indices of triangles")
 
 
 class GraspRequest(BaseModel):
-    points: list[list[float]] | None = Field(None, description="(N, 3) points or (N, 6) points + outward normals")
+    model_config = STRICT
+
+    points: Points | None = Field(None, description="(N, 3) points or (N, 6) points + outward normals")
     mesh: Mesh | None = None
     object: str | None = Field(None, description="a built-in object id, e.g. primitives/sphere_r040")
     units: Literal["auto", "m", "cm", "mm"] = Field("auto", description="auto reads > 2 m across as mm")
