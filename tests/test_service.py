@@ -372,20 +372,25 @@ def test_parsing_takes_a_queue_place_on_a_worker_and_health_stays_answered():
 
 BOUNDED_PARSE = """
 import resource, sys
+from concurrent.futures import ThreadPoolExecutor
 from equigrasp.service import GraspService, ServiceLimits, TooManyValues
 
 service = GraspService(ServiceLimits())
 over = b'{"num": 1, "points": [' + b"[0,0,0]," * 1_999_999 + b'[0,0,0]]}'  # 16 MB, 2 M points
 row = b"[0.123456,-0.654321,0.5,0.0,0.6,0.8]"
 at_limit = b'{"points": [' + (row + b",") * 199_999 + row + b"]}"  # 7.6 MB, the most points taken
-size = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmSize:")) * 1024
-resource.setrlimit(resource.RLIMIT_AS, (size + {budget}, resource.RLIM_INFINITY))
+refused = at_limit[:-2] + b',[0,0,"x"]]}'  # parsed whole, then refused
+status = lambda key: next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith(key)) * 1024
+resource.setrlimit(resource.RLIMIT_AS, (status("VmSize:") + {budget}, resource.RLIM_INFINITY))
 try:
     service.parse(over)
     sys.exit("the 2 M point body was parsed")
 except TooManyValues as exc:
     print(exc)
 print(len(service.parse(at_limit)["points"]))
+with ThreadPoolExecutor(1) as worker:  # as the service's
+    before = status("VmRSS:")
+    print(type(worker.submit(service.answer, refused).exception()).__name__, (status("VmRSS:") - before) // 2**20)
 """
 
 
@@ -395,5 +400,7 @@ def test_parsing_is_bounded_under_an_address_space_limit():
     script = BOUNDED_PARSE.replace("{budget}", str(400 * 2**20))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
-    refused, parsed = done.stdout.splitlines()
+    refused, parsed, answered = done.stdout.splitlines()
     assert "8,000,002 JSON values" in refused and parsed == "200000"
+    error, kept_mb = answered.split()  # glibc kept ~70 MB of that parse's freed heap until trimmed
+    assert error == "ValidationError" and int(kept_mb) < 32, answered

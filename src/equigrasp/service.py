@@ -22,6 +22,7 @@ told otherwise: there is no authentication.
 """
 
 import asyncio
+import ctypes
 import dataclasses
 import json
 import logging
@@ -214,6 +215,14 @@ class GraspService:
             fields["mesh"] = dict(request.mesh)
         return fields
 
+    def answer(self, body: bytes) -> dict:
+        """The answer to one ``POST /v1/grasps`` body: :meth:`parse`, then :meth:`grasps`."""
+        try:
+            return self.grasps(self.parse(body))
+        finally:
+            if len(body) > 2**20:
+                release_free_memory()
+
     def grasps(self, request: dict) -> dict:
         """The answer to one ``POST /v1/grasps`` body (already schema-checked)."""
         from equigrasp import api
@@ -271,6 +280,15 @@ class GraspService:
         answer |= {"grasps": rows, "judge": judged,
                    "seconds": {"sample": round(sample_seconds, 4), "total": round(time.perf_counter() - began, 4)}}
         return answer
+
+
+def release_free_memory() -> None:
+    """Hand freed heap pages back to the OS (glibc's ``malloc_trim``; nothing where there is
+    none): a large body's parse frees ~100 MB in its worker's arena, which glibc would keep."""
+    try:
+        ctypes.CDLL(None).malloc_trim(0)
+    except (AttributeError, OSError):
+        pass
 
 
 def create_app(service: GraspService):
@@ -343,7 +361,7 @@ def create_app(service: GraspService):
         except BaseException:
             service.leave()
             raise
-        future = service.submit(lambda: service.grasps(service.parse(body)))
+        future = service.submit(lambda: service.answer(body))
         try:
             return await asyncio.wait_for(asyncio.wrap_future(future), limits.timeout_s)
         except asyncio.TimeoutError:
