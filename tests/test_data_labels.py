@@ -36,7 +36,8 @@ def tiny_dataset(root, rows=ROWS) -> dict[str, Shard]:
     for object_id, picked in rows.items():
         whole = read_shard(shard_path(src, object_id))
         shard = Shard(whole.grasp[picked], whole.success[picked], tuple(whole.reason[i] for i in picked),
-                      {k: v[picked] for k, v in whole.metrics.items()}, {"judge": "default", "seconds": 1.0})
+                      {k: v[picked] for k, v in whole.metrics.items() if not k.endswith("_dexgraspbench")},
+                      {"judge": "default", "seconds": 1.0})
         write_shard(shard_path(root, object_id), shard)
         shards[object_id] = shard
     write_index(root, {"hand": "shadow", "judge": "default", "command": "equigrasp synth --hand shadow ..."})
