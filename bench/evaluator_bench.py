@@ -13,6 +13,8 @@ on the cloud the model sampled from (the dataset cloud, the model's ``num_points
 * ``none``: the samples in the model's order (its first ``k``; the expected success of any ``k``);
 * ``energy``: minus the synthesis energy against the cloud (what ``sample --rank energy`` sorts by);
 * ``evaluator``: the grasp evaluator's probability of passing (``sample --rank evaluator``);
+* ``evaluator+energy``: the sum of the two, each standardised within the object (the energy
+  weighted by ``--energy-weight``): the evaluator prefers deep grasps, the energy penalises them;
 * ``best possible``: ``min(1, passes / k)`` (a ranking that knew the verdicts).
 
 Prints a Markdown table (success and clean success, penetration <= 5 mm, of the top ``k``; the
@@ -52,6 +54,8 @@ def main() -> int:
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--points", type=int, default=2048, help="cloud points the model sampled from (2048)")
     parser.add_argument("--polish", type=int, default=0, help="also polish each top k this many steps and judge")
+    parser.add_argument("--energy-weight", type=float, default=1.0,
+                        help="weight of the standardised energy score in the evaluator+energy ranking")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -61,10 +65,11 @@ def main() -> int:
     ids = [i for i in sorted(load_splits(args.samples)[args.split]) if i in index]
     clouds = ObjectClouds(None, args.points)
     hand = get_hand(evaluator.config.hand)
-    names = ("none", "energy", "evaluator")
+    names = ("none", "energy", "evaluator", "evaluator+energy")
     rows = {name: {"success": [], "clean": [], "dexgraspbench": [], "penetration": []}
             for name in names + tuple(f"{n}+polish" for n in names if args.polish)}
-    best, all_success, aucs = [], [], {"energy": ([], [], []), "evaluator": ([], [], [])}
+    best, all_success, aucs = [], [], {"energy": ([], [], []), "evaluator": ([], [], []),
+                                       "evaluator+energy": ([], [], [])}
     seconds, scored = 0.0, 0
     for object_id in ids:
         shard = read_shard(f"{args.samples}/{index[object_id]['file']}")
@@ -81,6 +86,9 @@ def main() -> int:
         scored += len(grasps)
         scores["energy"] = energy_scores(grasps, cloud, hand, generator=torch.Generator().manual_seed(0)).numpy()
         scores["none"] = -np.arange(len(grasps), dtype=np.float64)
+        # both, each standardised within the object: the evaluator's logit and minus the energy
+        logit = np.log(np.clip(scores["evaluator"], 1e-6, 1)) - np.log(np.clip(1 - scores["evaluator"], 1e-6, 1))
+        scores["evaluator+energy"] = _z(logit) + args.energy_weight * _z(scores["energy"])
         for name, s in scores.items():
             top = np.argsort(-s, kind="stable")[:args.k]
             if stale:
@@ -123,6 +131,12 @@ def main() -> int:
         with open(args.out, "w") as f:
             json.dump(figures, f, indent=1)
     return 0
+
+
+def _z(x: np.ndarray) -> np.ndarray:
+    """Standardised within the object (zero mean, unit deviation)."""
+    x = np.asarray(x, np.float64)
+    return (x - x.mean()) / max(float(x.std()), 1e-12)
 
 
 def polish(grasps, cloud, hand, steps: int):
