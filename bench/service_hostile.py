@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -27,12 +26,7 @@ import urllib.error
 import urllib.request
 
 import numpy as np
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from service_load import served
 
 
 def rss_mb(pid: int) -> float:
@@ -74,24 +68,7 @@ def main() -> int:
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
     args = parser.parse_args()
 
-    port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "equigrasp.cli", "serve", "--port", str(port), "--timeout", "300"],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.time() + 120
-        while True:
-            try:
-                with urllib.request.urlopen(base + "/health", timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if server.poll() is not None or time.time() > deadline:
-                print(server.stdout.read() if server.stdout else "", file=sys.stderr)
-                raise SystemExit("the server did not start")
-            time.sleep(0.2)
+    with served("--timeout", "300") as (server, base):
         if args.case == "over":
             body = json.dumps({"points": [[0, 0, 0]] * 2_000_000, "num": 1}, separators=(",", ":")).encode()
         else:
@@ -132,10 +109,7 @@ def main() -> int:
         for t in watchers:
             t.join()
         rss_after = rss_mb(server.pid)
-        held = short_body_held_s(port)
-    finally:
-        server.terminate()
-        server.wait(timeout=30)
+        held = short_body_held_s(int(base.rsplit(":", 1)[1]))
     lat = np.array(health)
     figures = {"case": args.case, "body_bytes": len(body), "concurrent": args.concurrent, "requests": results,
                "health_s": {"n": len(health), "p50": round(float(np.median(lat)), 3), "max": round(float(lat.max()), 3)},

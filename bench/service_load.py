@@ -10,6 +10,7 @@ A 429 counts as an error: with ``--queue`` at least ``clients - 1`` there should
 """
 
 import argparse
+import contextlib
 import json
 import os
 import socket
@@ -28,6 +29,34 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def served(*options: str):
+    """An ``equigrasp serve`` on a free loopback port (with ``options``), answering /health;
+    yields (the process, its base URL) and stops it on exit."""
+    port = free_port()
+    server = subprocess.Popen([sys.executable, "-m", "equigrasp.cli", "serve", "--port", str(port), *options],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while True:
+            try:
+                with urllib.request.urlopen(base + "/health", timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            if server.poll() is not None or time.time() > deadline:
+                print(server.stdout.read() if server.stdout else "", file=sys.stderr)
+                raise SystemExit("the server did not start")
+            time.sleep(0.2)
+        yield server, base
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
 
 
 def sphere(points: int, seed: int = 0) -> list:
@@ -59,25 +88,7 @@ def main() -> int:
     parser.add_argument("--out", default=None, help="write the figures as JSON here")
     args = parser.parse_args()
 
-    port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "equigrasp.cli", "serve", "--port", str(port),
-                               "--queue", str(args.queue), "--timeout", "300"],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.time() + 120
-        while True:
-            try:
-                with urllib.request.urlopen(base + "/health", timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if server.poll() is not None or time.time() > deadline:
-                print(server.stdout.read() if server.stdout else "", file=sys.stderr)
-                raise SystemExit("the server did not start")
-            time.sleep(0.2)
+    with served("--queue", str(args.queue), "--timeout", "300") as (server, base):
         cloud = sphere(args.points)
         latencies, statuses, lock = [], Counter(), threading.Lock()
         stop_at = time.time() + args.seconds
@@ -101,9 +112,6 @@ def main() -> int:
         for t in threads:
             t.join()
         wall = time.time() - began
-    finally:
-        server.terminate()
-        server.wait(timeout=30)
     ok = statuses.get(200, 0)
     lat = np.array(latencies) if latencies else np.array([float("nan")])
     figures = {"clients": args.clients, "seconds": round(wall, 1), "num": args.num, "points": args.points,
