@@ -128,6 +128,18 @@ def test_sample_names_hands_and_methods_without_a_model(model_dir, tmp_path, cap
     assert "no shipped gdn model for hand 'shadow'" in capsys.readouterr().err
 
 
+def test_combined_scores_standardise_and_weigh_the_two():
+    from equigrasp.api import combined_scores
+
+    p = torch.tensor([0.5, 0.9, 0.1, 0.5])  # logits 0, 2.197, -2.197, 0: z = 0, 1.414, -1.414, 0
+    energy = torch.tensor([-3.0, -1.0, -1.0, -3.0])  # z = -1, 1, 1, -1
+    got = combined_scores(p, energy, weight=0.5)
+    torch.testing.assert_close(got, torch.tensor([-0.5, 2 ** 0.5 + 0.5, -(2 ** 0.5) + 0.5, -0.5], dtype=torch.float64))
+    assert combined_scores(torch.tensor([0.7]), torch.tensor([-2.0])).tolist() == [0.0]  # one grasp: nothing to rank
+    # the evaluator's order alone at weight 0; the energy breaks the evaluator's tie at 0.5
+    assert torch.argsort(combined_scores(p, energy, weight=0.0), descending=True, stable=True).tolist()[:2] == [1, 0]
+
+
 def test_sample_ranks_by_the_evaluator_the_energy_or_not_at_all(model_dir, tmp_path, capsys):
     from test_models_evaluator import TINY as TINY_EVALUATOR
 
@@ -137,9 +149,9 @@ def test_sample_ranks_by_the_evaluator_the_energy_or_not_at_all(model_dir, tmp_p
     evaluator_dir = GraspEvaluator(TINY_EVALUATOR).save_pretrained(tmp_path / "evaluator")
     common = ["sample", "--model", str(model_dir), "--object", "primitives/sphere_r040", "--num", "6", "--seed", "4"]
     files = {}
-    for rank in ("none", "energy", "evaluator"):
+    for rank in ("none", "energy", "evaluator", "evaluator+energy"):
         files[rank] = tmp_path / f"{rank}.h5"
-        extra = ["--evaluator", str(evaluator_dir)] if rank == "evaluator" else []
+        extra = ["--evaluator", str(evaluator_dir)] if rank.startswith("evaluator") else []
         assert main(common + ["--rank", rank, "--out", str(files[rank])] + extra) == 0
     unranked, by_energy, by_evaluator = (Grasp.load(files[r]) for r in ("none", "energy", "evaluator"))
     assert unranked.scores is None  # the model's own order, unscored
@@ -149,6 +161,9 @@ def test_sample_ranks_by_the_evaluator_the_energy_or_not_at_all(model_dir, tmp_p
         assert sorted(ranked.translation[:, 0].tolist()) == sorted(unranked.translation[:, 0].tolist())
     assert bool(((by_evaluator.scores > 0) & (by_evaluator.scores < 1)).all())  # probabilities
     assert by_energy.scores.tolist() != by_evaluator.scores.tolist()
+    both = Grasp.load(files["evaluator+energy"])  # standardised scores summed: mean 0 over the object's grasps
+    assert bool((both.scores[:-1] >= both.scores[1:]).all()) and abs(float(both.scores.mean())) < 1e-5
+    assert sorted(both.translation[:, 0].tolist()) == sorted(unranked.translation[:, 0].tolist())
     capsys.readouterr()
     assert main(common + ["--rank", "energy", "--evaluator", str(evaluator_dir), "--out", str(tmp_path / "x.h5")]) == 2
     assert "--evaluator is used only by --rank evaluator" in capsys.readouterr().err

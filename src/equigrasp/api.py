@@ -31,7 +31,10 @@ import torch
 from equigrasp.errors import InvalidInputError, require
 
 MAX_NUM = 100_000
-RANKINGS = ("auto", "evaluator", "energy", "none")
+RANKINGS = ("auto", "evaluator+energy", "evaluator", "energy", "none")
+# weight of the standardised energy beside the standardised evaluator logit in "evaluator+energy",
+# chosen on shadow-v1's val objects (BENCHMARKS.md, "The grasp evaluator": 0.5 over 1.0)
+ENERGY_WEIGHT = 0.5
 
 
 # --------------------------------------------------------------------------- sample
@@ -154,8 +157,8 @@ def _hand_of(grasps):
 def check_rank(rank: str, evaluator: str | None = None) -> None:
     """A clear error for an unknown ``rank``, or an ``evaluator`` given with another ranking."""
     require(rank in RANKINGS, f"--rank must be one of {', '.join(RANKINGS)}, got {rank!r}")
-    require(evaluator is None or rank in ("auto", "evaluator"),
-            f"--evaluator is used only by --rank evaluator (or auto), not --rank {rank}")
+    require(evaluator is None or rank in ("auto", "evaluator", "evaluator+energy"),
+            f"--evaluator is used only by --rank evaluator, evaluator+energy or auto, not --rank {rank}")
 
 
 def score_and_sort(grasps, cloud: torch.Tensor, generator: torch.Generator, *, rank: str = "auto",
@@ -164,9 +167,11 @@ def score_and_sort(grasps, cloud: torch.Tensor, generator: torch.Generator, *, r
 
     ``rank``: ``"evaluator"`` (probability of passing from ``evaluator``, a saved evaluator folder
     or shipped name, default the shipped ``evaluator-<hand>``), ``"energy"``
-    (:func:`~equigrasp.methods.refine.energy_scores` against the cloud), ``"none"`` (the model's
-    order, scores only if the method gave its own) or ``"auto"`` (a method's own scores; else the
-    evaluator if one is given or shipped for the hand; else the energy)."""
+    (:func:`~equigrasp.methods.refine.energy_scores` against the cloud), ``"evaluator+energy"``
+    (:func:`combined_scores` of the two: the evaluator prefers deep grasps, the energy does not),
+    ``"none"`` (the model's order, scores only if the method gave its own) or ``"auto"`` (a
+    method's own scores; else evaluator+energy if an evaluator is given or shipped for the hand;
+    else the energy)."""
     from equigrasp.hands import get_hand
     from equigrasp.methods.refine import energy_scores
     from equigrasp.pretrained import shipped_evaluator
@@ -177,16 +182,30 @@ def score_and_sort(grasps, cloud: torch.Tensor, generator: torch.Generator, *, r
     if rank == "auto":
         if grasps.scores is not None:
             return grasps[torch.argsort(grasps.scores, descending=True, stable=True)]
-        rank = "evaluator" if evaluator is not None or shipped_evaluator(grasps.hand) else "energy"
-    if rank == "evaluator":
+        rank = "evaluator+energy" if evaluator is not None or shipped_evaluator(grasps.hand) else "energy"
+    if rank in ("evaluator", "evaluator+energy"):
         name = evaluator or shipped_evaluator(grasps.hand)
         require(name is not None, f"no evaluator is shipped for {grasps.hand}; give one with --evaluator DIR "
                                   "(train it with `equigrasp train evaluator`) or use --rank energy")
         scores = _evaluator(name).score(cloud, grasps, generator=generator)
+        if rank == "evaluator+energy":
+            scores = combined_scores(scores, energy_scores(grasps, cloud, get_hand(grasps.hand), generator=generator))
     else:
         scores = energy_scores(grasps, cloud, get_hand(grasps.hand), generator=generator)
     grasps = dataclasses.replace(grasps, scores=scores.to(grasps.translation.dtype))
     return grasps[torch.argsort(grasps.scores, descending=True, stable=True)]
+
+
+def combined_scores(probability: torch.Tensor, energy: torch.Tensor, weight: float = ENERGY_WEIGHT) -> torch.Tensor:
+    """``z(logit(probability)) + weight * z(energy)``, each standardised over the batch (one
+    object's grasps): the evaluator's preference, tempered by the synthesis energy's (higher is
+    better for both). A batch of one scores 0."""
+    def z(x: torch.Tensor) -> torch.Tensor:
+        x = x.double()
+        return (x - x.mean()) / x.std(unbiased=False).clamp_min(1e-12)
+
+    p = probability.double().clamp(1e-6, 1 - 1e-6)
+    return z(torch.log(p) - torch.log1p(-p)) + weight * z(energy)
 
 
 _EVALUATORS: dict[str, object] = {}

@@ -7,8 +7,9 @@ The object is a built-in id, a mesh, a point cloud or a depth image with its int
 (default: the model's ``num_points``) and the grasps come back in the input's frame, scored and
 best first. ``--rank`` picks the score: ``evaluator`` (the shared grasp evaluator's probability
 of passing the judge, :mod:`equigrasp.models.evaluator`), ``energy`` (minus the synthesis energy
-against the cloud) or ``none`` (the model's order); ``auto``, the default, is the evaluator where
-one is shipped for the hand, else the energy. ``--candidates N`` draws N grasps, ranks them and
+against the cloud), ``evaluator+energy`` (both, standardised and summed:
+:func:`equigrasp.api.combined_scores`) or ``none`` (the model's order); ``auto``, the default, is
+evaluator+energy where an evaluator is shipped for the hand, else the energy. ``--candidates N`` draws N grasps, ranks them and
 keeps the best ``--num`` (then ``--refine`` polishes only those). ``--refine K`` polishes the sampled grasps with K
 steps of the synthesis energy against that cloud (:mod:`equigrasp.methods.refine`: small steps
 that never make a grasp worse).
@@ -110,10 +111,10 @@ def add_parser(sub) -> None:
     p.add_argument("--refine", type=int, default=0, help="polish steps of the synthesis energy on the grasps against the cloud (0; 100 is plenty)")
     p.add_argument("--rank", default="auto", choices=RANKINGS,
                    help="what orders the grasps: evaluator (probability of passing), energy (synthesis energy on "
-                        "the cloud), none (the model's order), auto (the evaluator where one is shipped for the "
-                        "hand, else energy) (auto)")
+                        "the cloud), evaluator+energy (both, standardised and summed), none (the model's order), "
+                        "auto (evaluator+energy where an evaluator is shipped for the hand, else energy) (auto)")
     p.add_argument("--evaluator", default=None, help="grasp evaluator folder or shipped name for --rank evaluator "
-                                                     "(default: the shipped evaluator-<hand>)")
+                                                     "or evaluator+energy (default: the shipped evaluator-<hand>)")
     p.add_argument("--judge", action="store_true", help="run the shake test and write its report")
     p.add_argument("--preset", default="default", help="shake-test preset for --judge: default, dexgraspbench")
     p.add_argument("--json", action="store_true", help="machine-readable summary")
