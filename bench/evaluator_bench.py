@@ -38,6 +38,7 @@ CLEAN_M = 0.005
 
 
 def main() -> int:
+    from equigrasp.api import ENERGY_WEIGHT, combined_scores
     from equigrasp.data.dataset import ObjectClouds, load_splits
     from equigrasp.data.labels import stale_reasons
     from equigrasp.sim import judge_grasps
@@ -54,10 +55,12 @@ def main() -> int:
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--points", type=int, default=2048, help="cloud points the model sampled from (2048)")
     parser.add_argument("--polish", type=int, default=0, help="also polish each top k this many steps and judge")
-    parser.add_argument("--energy-weight", type=float, default=1.0,
-                        help="weight of the standardised energy score in the evaluator+energy ranking")
+    parser.add_argument("--energy-weight", type=float, default=None,
+                        help="weight of the standardised energy score in the evaluator+energy ranking "
+                             "(default: sample's, api.ENERGY_WEIGHT)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    args.energy_weight = ENERGY_WEIGHT if args.energy_weight is None else args.energy_weight
     torch.set_num_threads(1)
 
     evaluator = load_evaluator(args.evaluator)
@@ -86,9 +89,9 @@ def main() -> int:
         scored += len(grasps)
         scores["energy"] = energy_scores(grasps, cloud, hand, generator=torch.Generator().manual_seed(0)).numpy()
         scores["none"] = -np.arange(len(grasps), dtype=np.float64)
-        # both, each standardised within the object: the evaluator's logit and minus the energy
-        logit = np.log(np.clip(scores["evaluator"], 1e-6, 1)) - np.log(np.clip(1 - scores["evaluator"], 1e-6, 1))
-        scores["evaluator+energy"] = _z(logit) + args.energy_weight * _z(scores["energy"])
+        # what `sample --rank evaluator+energy` sorts by, at --energy-weight
+        scores["evaluator+energy"] = combined_scores(torch.from_numpy(scores["evaluator"]),
+                                                     torch.from_numpy(scores["energy"]), args.energy_weight).numpy()
         for name, s in scores.items():
             top = np.argsort(-s, kind="stable")[:args.k]
             if stale:
@@ -131,12 +134,6 @@ def main() -> int:
         with open(args.out, "w") as f:
             json.dump(figures, f, indent=1)
     return 0
-
-
-def _z(x: np.ndarray) -> np.ndarray:
-    """Standardised within the object (zero mean, unit deviation)."""
-    x = np.asarray(x, np.float64)
-    return (x - x.mean()) / max(float(x.std()), 1e-12)
 
 
 def polish(grasps, cloud, hand, steps: int):

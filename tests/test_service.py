@@ -196,17 +196,24 @@ def test_large_bodies_are_refused_before_parsing(server):
     assert status == 413 and "limit is 2,000,000" in answer["error"]
 
 
+def requests_in_background(server, n: int) -> tuple[list[threading.Thread], list[int]]:
+    """``n`` grasp requests to ``server``, each from a started thread; their status codes are
+    appended to the returned list as they finish."""
+    results: list[int] = []
+    threads = [threading.Thread(target=lambda: results.append(server.request(
+        "/v1/grasps", {"object": "primitives/sphere_r040"})[0])) for _ in range(n)]
+    for t in threads:
+        t.start()
+    return threads, results
+
+
 def test_a_full_queue_answers_429(server):
     gate = threading.Event()
     service = GraspService(ServiceLimits(queue=1))
     service.grasps = lambda request: gate.wait(30) and EMPTY_ANSWER
     busy = Server(service)
     try:
-        results = []
-        threads = [threading.Thread(target=lambda: results.append(busy.request(
-            "/v1/grasps", {"object": "primitives/sphere_r040"})[0])) for _ in range(2)]
-        for t in threads:
-            t.start()
+        threads, results = requests_in_background(busy, 2)
         deadline = time.time() + 10
         while service.running + service.waiting < 2:
             assert time.time() < deadline
@@ -346,11 +353,7 @@ def test_parsing_takes_a_queue_place_on_a_worker_and_health_stays_answered():
     service.grasps = lambda request: EMPTY_ANSWER
     busy = Server(service)
     try:
-        results = []
-        threads = [threading.Thread(target=lambda: results.append(busy.request(
-            "/v1/grasps", {"object": "primitives/sphere_r040"})[0])) for _ in range(2)]
-        for t in threads:
-            t.start()
+        threads, results = requests_in_background(busy, 2)
         deadline = time.time() + 10
         while (service.running, service.waiting) != (1, 1):  # one parsing on the worker, one waiting
             assert time.time() < deadline, "parsing does not take a place in the queue"

@@ -157,11 +157,7 @@ def _place_links(spec, hand, geometry, origins, rotations) -> None:
         if name in geometry.links:
             target = np.asarray(geometry.links[name], float)
         else:  # follows its parent: same local offset
-            target = origins[parent] + rotations[parent] @ _local_pos(model, b)
+            target = origins[parent] + rotations[parent] @ model.body_pos[b]
         if np.linalg.norm(target - origins[name]) > _PLACEMENT_TOLERANCE:
             spec.body(name).pos = rotations[parent].T @ (target - origins[parent])
             origins[name] = target
-
-
-def _local_pos(model: mujoco.MjModel, b: int) -> np.ndarray:
-    return np.asarray(model.body_pos[b], float)

@@ -37,18 +37,13 @@ def grasp_tasks(grasps, scene: Scene, T_world_object: np.ndarray | None = None) 
         raise InvalidInputError(f"grasp joint order differs from hand {scene.hand_name!r}'s; read grasp files "
                                 "with Grasp.load, which reorders joints to the hand's order")
     grasps.validate()
-    T = np.tile(np.eye(4), (len(grasps), 1, 1))
-    T[:, :3, :3] = _numpy(grasps.rotation)
-    T[:, :3, 3] = _numpy(grasps.translation)
+    T = _poses(grasps.rotation, grasps.translation)
     joints = _numpy(grasps.joints)
     pre = None if grasps.pregrasp_joints is None else _numpy(grasps.pregrasp_joints)
     squeeze = None if grasps.squeeze_joints is None else _numpy(grasps.squeeze_joints)
     placed = None if T_world_object is None else np.asarray(T_world_object, np.float64)
-    T_pre = None
-    if grasps.pregrasp_rotation is not None:
-        T_pre = np.tile(np.eye(4), (len(grasps), 1, 1))
-        T_pre[:, :3, :3] = _numpy(grasps.pregrasp_rotation)
-        T_pre[:, :3, 3] = _numpy(grasps.pregrasp_translation)
+    T_pre = (None if grasps.pregrasp_rotation is None
+             else _poses(grasps.pregrasp_rotation, grasps.pregrasp_translation))
     return [(T[i], joints[i], None if pre is None else pre[i], None if squeeze is None else squeeze[i], placed,
              None if T_pre is None else T_pre[i]) for i in range(len(grasps))]
 
@@ -96,6 +91,13 @@ def _judge(judge: ShakeTest, task: Task) -> ShakeResult:
     T_object_root, joints, pregrasp, squeeze, placed, T_pre = task
     return judge(T_object_root, joints, pregrasp_joints=pregrasp, squeeze_joints=squeeze, T_world_object=placed,
                  T_object_pregrasp_root=T_pre)
+
+
+def _poses(rotation, translation) -> np.ndarray:
+    """(B, 4, 4) float64 poses from (B, 3, 3) rotations and (B, 3) translations (tensors)."""
+    T = np.tile(np.eye(4), (len(rotation), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = _numpy(rotation), _numpy(translation)
+    return T
 
 
 def _numpy(tensor) -> np.ndarray:

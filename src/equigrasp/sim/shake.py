@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
 
 from equigrasp.sim.config import DIRECTIONS
 from equigrasp.sim.placement import (
@@ -233,43 +234,28 @@ class _RootPath:
 
     def __init__(self, scene: Scene, data: mujoco.MjData, T_start: np.ndarray, T_end: np.ndarray):
         self.scene, self.p0, self.p1 = scene, T_start[:3, 3], T_end[:3, 3]
-        self.q0, self.q1 = _quat(T_start[:3, :3]), _quat(T_end[:3, :3])
-        if scene.palm_mocap >= 0:  # palm pose in the root frame, as place() put the palm mocap
+        self.rotation = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_start[:3, :3], T_end[:3, :3]])))
+        if scene.palm_mocap >= 0:  # the palm's pose in the root frame, where place() put its mocap
+            T_palm = np.eye(4)
             R_palm = np.zeros(9)
             mujoco.mju_quat2Mat(R_palm, data.mocap_quat[scene.palm_mocap])
-            self.R_root_palm = T_start[:3, :3].T @ R_palm.reshape(3, 3)
-            self.p_root_palm = T_start[:3, :3].T @ (data.mocap_pos[scene.palm_mocap] - self.p0)
+            T_palm[:3, :3], T_palm[:3, 3] = R_palm.reshape(3, 3), data.mocap_pos[scene.palm_mocap]
+            self.T_root_palm = np.linalg.inv(T_start) @ T_palm
 
     def set(self, data: mujoco.MjData, s: float) -> None:
         """Put the mocap bodies at fraction ``s`` of the path."""
-        scene = self.scene
-        p, q = (1 - s) * self.p0 + s * self.p1, _slerp(self.q0, self.q1, s)
-        data.mocap_pos[scene.hand.mocap], data.mocap_quat[scene.hand.mocap] = p, q
+        scene, T = self.scene, np.eye(4)
+        T[:3, :3], T[:3, 3] = self.rotation([s]).as_matrix()[0], (1 - s) * self.p0 + s * self.p1
+        data.mocap_pos[scene.hand.mocap], data.mocap_quat[scene.hand.mocap] = T[:3, 3], _quat(T[:3, :3])
         if scene.palm_mocap >= 0:
-            R = np.zeros(9)
-            mujoco.mju_quat2Mat(R, q)
-            R = R.reshape(3, 3)
-            data.mocap_pos[scene.palm_mocap] = p + R @ self.p_root_palm
-            data.mocap_quat[scene.palm_mocap] = _quat(R @ self.R_root_palm)
+            T_palm = T @ self.T_root_palm
+            data.mocap_pos[scene.palm_mocap], data.mocap_quat[scene.palm_mocap] = T_palm[:3, 3], _quat(T_palm[:3, :3])
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
     return q
-
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions (the shorter arc)."""
-    dot = float(np.dot(q0, q1))
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 1 - 1e-12:
-        q = q0 + s * (q1 - q0)
-    else:
-        angle = np.arccos(dot)
-        q = (np.sin((1 - s) * angle) * q0 + np.sin(s * angle) * q1) / np.sin(angle)
-    return q / np.linalg.norm(q)
 
 
 def _ramp(scene: Scene, data: mujoco.MjData, start: np.ndarray, end: np.ndarray, steps: int,
